@@ -93,7 +93,8 @@ def main():
     out = {}
     alpha = s("alpha")
     out["photo"] = photometric(t["left"], t["right"], t["disp"], alpha)
-    out["photo_multi"] = sum(w * photometric(t["left"], t["right"], d, alpha) for w, d in zip(t["multi_weights"], t["disps_multi"]))
+    # the weighted mean over outputs (the paper's λ1 balance; smf-losses photometric_loss_multi)
+    out["photo_multi"] = sum(w * photometric(t["left"], t["right"], d, alpha) for w, d in zip(t["multi_weights"], t["disps_multi"])) / t["multi_weights"].sum()
     for scale in ("raw", "image_width", "mean_normalized"):
         out[f"smooth_{scale}"] = smoothness(t["disp"], t["left"], scale)
     tau = s("tau")

@@ -27,6 +27,11 @@ pub struct ConvertArgs {
     /// A stereo network (preset or TOML) the checkpoint must fit (cfnet, tiny, sam_vit_l, ...).
     #[arg(long)]
     pub config: Option<String>,
+    /// Stereo only: leave out the frozen backbone whose weights the network loads from its own
+    /// cache (the shipped-weights layout: `model.*` of the trainable parts plus the run state, so
+    /// `smf infer --checkpoint` and `init =` find the network without `--config`).
+    #[arg(long, requires = "config")]
+    pub without_backbone: bool,
 }
 
 fn print_lists(renamed: &[(String, String)], dropped: &[String]) {
@@ -68,11 +73,24 @@ fn convert_stereo(a: &ConvertArgs, config: &str) -> Result<()> {
     let s = model::load_weights(&predictor, &a.input)
         .with_context(|| format!("loading {} into the {:?} network (--config {config})", a.input.display(), cfg.name))?;
     let vars = predictor.var_store().variables();
-    let mut named: Vec<(&str, &tch::Tensor)> = vars.iter().map(|(k, t)| (k.as_str(), t)).collect();
-    named.sort_by_key(|(k, _)| *k);
-    save_safetensors(named, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    let mut named: Vec<(String, tch::Tensor)> = if a.without_backbone {
+        let model = predictor.model();
+        if !vars.keys().any(|k| model.loaded_with_backbone(k)) {
+            bail!("--without-backbone: the {:?} network has no frozen backbone with its own cached weights", cfg.name);
+        }
+        let mut kept: Vec<(String, tch::Tensor)> =
+            vars.iter().filter(|(k, _)| !model.loaded_with_backbone(k)).map(|(k, t)| (format!("model.{k}"), t.shallow_clone())).collect();
+        if let Some(state) = Checkpoint::open(&a.input)?.get("__run_state__") {
+            kept.push(("__run_state__".into(), state.shallow_clone()));
+        }
+        kept
+    } else {
+        vars.iter().map(|(k, t)| (k.clone(), t.shallow_clone())).collect()
+    };
+    named.sort_by(|x, y| x.0.cmp(&y.0));
+    save_safetensors(named.iter().map(|(k, t)| (k.as_str(), t)), &a.output).with_context(|| format!("writing {}", a.output.display()))?;
     print_lists(&s.renamed, &s.dropped);
-    println!("wrote {} tensors to {}", s.loaded, a.output.display());
+    println!("wrote {} tensors to {}", named.len(), a.output.display());
     Ok(())
 }
 

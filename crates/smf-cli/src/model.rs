@@ -4,7 +4,7 @@
 //! safetensors of the network's variables, or an official PyTorch `.pth`/`.tar` (CFNet).
 
 use anyhow::{bail, Context, Result};
-use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
+use smf_core::checkpoint::{Checkpoint, RenameRules};
 use smf_data::{DisparityMap, Image};
 use smf_stereo::{Predictor, StereoConfig};
 use std::path::{Path, PathBuf};
@@ -26,6 +26,11 @@ pub struct ModelArgs {
     /// cpu, cuda, cuda:N or auto (the first GPU when there is one).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// Run the network on the pair resized by this factor (0 < s ≤ 1) and scale the disparity
+    /// back. Default: 1, or — when --max-disp exceeds the disparity range the checkpoint was
+    /// trained on — that range divided by --max-disp, so large disparities stay inside it.
+    #[arg(long)]
+    pub scale: Option<f64>,
 }
 
 /// What loading a checkpoint did: source keys renamed and dropped, tensors loaded.
@@ -60,10 +65,41 @@ pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
 /// The network a training checkpoint was made with: `model` and `maxdisp` of the training
 /// config smf-train stores (as TOML) in the checkpoint's JSON `__run_state__`.
 pub fn trained_network(ck: &Checkpoint) -> Option<(String, Option<i64>)> {
+    let cfg = run_config(ck)?;
+    Some((cfg.get("model")?.as_str()?.to_string(), cfg.get("maxdisp").and_then(toml::Value::as_integer)))
+}
+
+fn run_config(ck: &Checkpoint) -> Option<toml::Table> {
     let bytes = Vec::<u8>::try_from(ck.get("__run_state__")?).ok()?;
     let state: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    let cfg: toml::Table = state.get("config")?.as_str()?.parse().ok()?;
-    Some((cfg.get("model")?.as_str()?.to_string(), cfg.get("maxdisp").and_then(toml::Value::as_integer)))
+    state.get("config")?.as_str()?.parse().ok()
+}
+
+/// The largest disparity the checkpoint's network saw in pre-training (its synthetic scenes'
+/// `pretrain.data.max_disparity`), when the run state records one.
+pub fn trained_range(ck: &Checkpoint) -> Option<f64> {
+    let cfg = run_config(ck)?;
+    let data = cfg.get("pretrain")?.get("data")?;
+    (data.get("kind")?.as_str()? == "synthetic").then_some(())?;
+    data.get("max_disparity")?.as_float()
+}
+
+/// The inference scale and the search range the network runs with (see [`ModelArgs::scale`]).
+fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Option<i64>)> {
+    if let Some(s) = args.scale {
+        if !(s > 0.0 && s <= 1.0) {
+            bail!("--scale {s}: must be in (0, 1]");
+        }
+        return Ok((s, args.max_disp.map(|d| (d as f64 * s).ceil() as i64)));
+    }
+    match (args.max_disp, trained) {
+        (Some(d), Some(t)) if d as f64 > t => {
+            let s = t / d as f64;
+            eprintln!("note: --max-disp {d} is beyond the {t} px this network was trained on: running at scale {s:.3} (override with --scale)");
+            Ok((s, Some(t.ceil() as i64)))
+        }
+        _ => Ok((1.0, args.max_disp)),
+    }
 }
 
 /// Build the predictor of `args` on its device and load its checkpoint, if any.
@@ -78,9 +114,10 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
         }
         (None, None) => "tiny".to_string(),
     };
-    let cfg = config(&name, args.max_disp.or(trained.and_then(|t| t.1)))?;
+    let (scale, range) = scale_and_range(args, ck.as_ref().and_then(trained_range))?;
+    let cfg = config(&name, range.or(trained.and_then(|t| t.1)))?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
-    let predictor = Predictor::new(&cfg, device).with_context(|| format!("building the {:?} network", cfg.name))?;
+    let predictor = Predictor::new(&cfg, device).with_context(|| format!("building the {:?} network", cfg.name))?.with_scale(scale)?;
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();
@@ -113,7 +150,7 @@ pub fn load_weights(predictor: &Predictor, path: &Path) -> smf_core::Result<Load
 /// Load an opened checkpoint strictly into the predictor's variables.
 pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<LoadSummary> {
     let (renamed, dropped) = ck.apply(&rules_for(&ck))?;
-    let report = ck.load_into(predictor.var_store(), LoadMode::Strict)?;
+    let report = predictor.load_opened(&ck)?;
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
 }
 

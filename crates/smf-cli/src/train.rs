@@ -28,6 +28,10 @@ pub struct TrainArgs {
     /// Print the default configuration and exit.
     #[arg(long)]
     pub print_defaults: bool,
+    /// Print the classical-matcher jobs the config needs (teacher and reference maps), one
+    /// `left<TAB>right<TAB>out<TAB>max_disp` line each, and exit (`cargo xtask teacher` runs them).
+    #[arg(long)]
+    pub teacher_jobs: bool,
     /// Data-parallel over N local worker processes (Gloo on CPU, NCCL on CUDA); for several
     /// machines, start `smf train` under torchrun-style variables (RANK, WORLD_SIZE, LOCAL_RANK,
     /// MASTER_ADDR, MASTER_PORT) instead.
@@ -60,6 +64,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         return launch(args.nproc);
     }
     let mut cfg = TrainConfig::load(args.config.as_deref())?;
+    if args.teacher_jobs {
+        for j in cfg.teacher_jobs()? {
+            println!("{}\t{}\t{}\t{}", j.left.display(), j.right.display(), j.out.display(), j.max_disp);
+        }
+        return Ok(());
+    }
     if let Some(dir) = args.out_dir {
         cfg.out_dir = dir;
     }

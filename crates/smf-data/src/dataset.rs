@@ -15,6 +15,11 @@ pub trait Dataset: Send + Sync {
     fn get(&self, index: usize) -> Result<StereoSample>;
     /// A short name for logs (`kitti2015/training`).
     fn name(&self) -> &str;
+    /// The files sample `index` is read from, for datasets made of files (`None` otherwise,
+    /// e.g. the synthetic generator). Teacher labels are found next to the left image through it.
+    fn files(&self, _index: usize) -> Option<&SampleFiles> {
+        None
+    }
     /// True when there are no samples.
     fn is_empty(&self) -> bool {
         self.len() == 0
@@ -144,6 +149,10 @@ impl Dataset for FileDataset {
     fn name(&self) -> &str {
         &self.name
     }
+
+    fn files(&self, index: usize) -> Option<&SampleFiles> {
+        self.samples.get(index)
+    }
 }
 
 /// Samples of several datasets in sequence (e.g. KITTI 2012 + 2015 for fine-tuning).
@@ -177,6 +186,16 @@ impl Dataset for ConcatDataset {
 
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn files(&self, mut index: usize) -> Option<&SampleFiles> {
+        for p in &self.parts {
+            if index < p.len() {
+                return p.files(index);
+            }
+            index -= p.len();
+        }
+        None
     }
 }
 

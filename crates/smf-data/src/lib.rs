@@ -27,6 +27,7 @@ pub use dataset::{ConcatDataset, Dataset, FileDataset, SampleFiles};
 pub mod augment;
 pub mod metrics;
 pub mod synthetic;
+pub mod teacher;
 mod rng;
 pub use rng::rng_for;
 pub mod batch;

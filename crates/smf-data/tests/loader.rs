@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 fn synthetic(length: usize) -> Arc<dyn Dataset> {
-    let cfg = SyntheticConfig { width: 64, height: 40, min_disparity: 1.0, max_disparity: 12.0, objects: 3, slanted_fraction: 0.5, seed: 4, length };
+    let cfg = SyntheticConfig { width: 64, height: 40, min_disparity: 1.0, max_disparity: 12.0, objects: 3, slanted_fraction: 0.5, seed: 4, length, ..Default::default() };
     Arc::new(SyntheticDataset::new(cfg).unwrap())
 }
 

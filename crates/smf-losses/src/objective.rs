@@ -24,11 +24,14 @@ pub struct LossWeights {
     pub contrastive: f64,
     /// λ4, on L_ild.
     pub disparity_difference: f64,
+    /// λ_t, on the classical teacher's proxy labels (not in the paper: 0 there; the label-free
+    /// adaptation of notes/self_supervised_stereo.md, used when a stage has `teacher` labels).
+    pub teacher: f64,
 }
 
 impl Default for LossWeights {
     fn default() -> Self {
-        Self { photo: 1.0, smooth: 10.0, contrastive: 1.0, disparity_difference: 1.0 }
+        Self { photo: 1.0, smooth: 10.0, contrastive: 1.0, disparity_difference: 1.0, teacher: 0.0 }
     }
 }
 
@@ -92,7 +95,7 @@ impl LossConfig {
     /// Reject values no loss can use; the error names the key.
     pub fn validate(&self) -> Result<()> {
         let w = &self.weights;
-        for (key, v) in [("weights.photo", w.photo), ("weights.smooth", w.smooth), ("weights.contrastive", w.contrastive), ("weights.disparity_difference", w.disparity_difference)] {
+        for (key, v) in [("weights.photo", w.photo), ("weights.smooth", w.smooth), ("weights.contrastive", w.contrastive), ("weights.disparity_difference", w.disparity_difference), ("weights.teacher", w.teacher)] {
             check(v.is_finite() && v >= 0.0, key, "must be finite and ≥ 0", v)?;
         }
         check(!self.output_weights.is_empty() && self.output_weights.iter().all(|v| v.is_finite()), "output_weights", "must be a non-empty list of numbers", format!("{:?}", self.output_weights))?;
@@ -107,7 +110,9 @@ impl LossConfig {
         let d = &self.disparity_difference;
         check(d.tau_warp >= 0.0, "disparity_difference.tau_warp", "must be ≥ 0", d.tau_warp)?;
         check(d.beta > 0.0, "disparity_difference.beta", "must be > 0", d.beta)?;
-        check(self.supervised.max_disparity > 0.0, "supervised.max_disparity", "must be > 0", self.supervised.max_disparity)?;
+        if let Some(m) = self.supervised.max_disparity {
+            check(m > 0.0, "supervised.max_disparity", "must be > 0", m)?;
+        }
         check(self.supervised.beta > 0.0, "supervised.beta", "must be > 0", self.supervised.beta)
     }
 }
@@ -123,6 +128,8 @@ pub struct LossTerms {
     pub contrastive: Option<Tensor>,
     /// L_ild.
     pub disparity_difference: Option<Tensor>,
+    /// The teacher term (Smooth-L1 to the proxy labels, weighted mean over the outputs).
+    pub teacher: Option<Tensor>,
 }
 
 /// The combined objective and each term's value for logging.
@@ -135,16 +142,18 @@ pub struct Objective {
 }
 
 impl LossTerms {
-    /// §3.5: `λ1·L_photo + λ2·L_s + λ3·L_flc + λ4·L_ild` with `weights`; at least one term is needed.
+    /// §3.5: `λ1·L_photo + λ2·L_s + λ3·L_flc + λ4·L_ild` (+ `λ_t·L_teacher`) with `weights`; at
+    /// least one term is needed.
     pub fn combine(&self, weights: &LossWeights) -> Result<Objective> {
         let named = [
             ("photo", &self.photo, weights.photo),
             ("smooth", &self.smooth, weights.smooth),
             ("contrastive", &self.contrastive, weights.contrastive),
             ("disparity_difference", &self.disparity_difference, weights.disparity_difference),
+            ("teacher", &self.teacher, weights.teacher),
         ];
         let mut total: Option<Tensor> = None;
-        let mut values = Vec::with_capacity(5);
+        let mut values = Vec::with_capacity(6);
         for (name, term, lambda) in named {
             let Some(term) = term else { continue };
             if term.numel() != 1 {
@@ -178,6 +187,8 @@ mod tests {
         assert_eq!((cfg.contrastive.in_image_negatives, cfg.contrastive.queue_size, cfg.contrastive.negative_window), (60, 6000, 50));
         assert_eq!(cfg.disparity_difference.tau_warp, 3.0);
         assert_eq!(cfg.output_weights, CFNET_OUTPUT_WEIGHTS);
+        assert_eq!(cfg.smoothness.scale, DisparityScale::Raw, "the paper's L_s acts on pixel disparities");
+        assert_eq!(cfg.weights.teacher, 0.0, "the paper has no teacher term");
         cfg.validate().unwrap();
         let text = "output_weights = [1.0]\n[weights]\nsmooth = 0.5\n[smoothness]\nscale = \"mean_normalized\"\n[contrastive]\nqueue_size = 100\n";
         let cfg: LossConfig = smf_core::parse_toml(text, "losses.toml").unwrap();
@@ -198,7 +209,7 @@ mod tests {
     #[test]
     fn combines_the_weighted_terms_and_reports_each() {
         let s = |v: f64| Tensor::from(v);
-        let terms = LossTerms { photo: Some(s(0.2)), smooth: Some(s(0.01)), contrastive: None, disparity_difference: Some(s(0.5)) };
+        let terms = LossTerms { photo: Some(s(0.2)), smooth: Some(s(0.01)), contrastive: None, disparity_difference: Some(s(0.5)), teacher: None };
         let obj = terms.combine(&LossWeights::default()).unwrap();
         assert!((obj.total.double_value(&[]) - (0.2 + 0.1 + 0.5)).abs() < 1e-12);
         assert_eq!(obj.values.iter().map(|v| v.0).collect::<Vec<_>>(), ["photo", "smooth", "disparity_difference", "total"]);

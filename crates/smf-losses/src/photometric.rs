@@ -4,7 +4,7 @@
 //! left disparity (Eq. warp_loss, bilinear, [`smf_core::warp_right_to_left`]). SSIM is Monodepth2's:
 //! 3×3 mean windows with reflect padding, C1 = 0.01², C2 = 0.03².
 
-use crate::outputs::weighted_sum;
+use crate::outputs::weighted_mean;
 use crate::tensors::{dims4, disparity4, masked_mean, same_shape};
 use serde::{Deserialize, Serialize};
 use smf_core::{warp_right_to_left, Result};
@@ -72,10 +72,13 @@ pub fn photometric_loss(left: &Tensor, right: &Tensor, disp: &Tensor, cfg: &Phot
     masked_mean(&photometric_error(left, &warped, cfg)?, &window_valid(&valid.f_to_kind(left.kind())?)?)
 }
 
-/// L_photo applied to every network output: `Σ_i w_i · L_photo(D_i)` with `weights` (normally
-/// [`crate::CFNET_OUTPUT_WEIGHTS`], coarse to fine, one per output).
+/// L_photo applied to every network output (each upsampled to the input resolution, as
+/// Monodepth2 recommends): the weighted **mean** `Σ_i w_i · L_photo(D_i) / Σ_i w_i` with `weights`
+/// (normally [`crate::CFNET_OUTPUT_WEIGHTS`], coarse to fine, one per output). Normalising keeps
+/// λ1 = 1 of §3.5 meaning what it says: summing CFNet's weights (Σ = 7.7) would weight L_photo
+/// 7.7× against L_s, L_flc and L_ild.
 pub fn photometric_loss_multi(left: &Tensor, right: &Tensor, disps: &[Tensor], weights: &[f64], cfg: &PhotometricConfig) -> Result<Tensor> {
-    weighted_sum(disps, weights, |d| photometric_loss(left, right, d, cfg))
+    weighted_mean(disps, weights, |d| photometric_loss(left, right, d, cfg))
 }
 
 #[cfg(test)]
@@ -125,7 +128,11 @@ mod tests {
         let d1 = Tensor::full([1, 6, 8], 1.0, (Kind::Float, Device::Cpu));
         let single = photometric_loss(&img, &img, &d1, &cfg).unwrap().double_value(&[]);
         let multi = photometric_loss_multi(&img, &img, &[d1.shallow_clone(), d1.zeros_like()], &[0.5, 2.0], &cfg).unwrap();
-        assert!((multi.double_value(&[]) - 0.5 * single).abs() < 1e-6);
+        // a weighted mean (0.5 / 2.5), not CFNet's unnormalised sum (0.5)
+        assert!((multi.double_value(&[]) - 0.2 * single).abs() < 1e-6, "{} vs {single}", multi.double_value(&[]));
+        let nine: Vec<Tensor> = (0..9).map(|_| d1.shallow_clone()).collect();
+        let all = photometric_loss_multi(&img, &img, &nine, &crate::CFNET_OUTPUT_WEIGHTS, &cfg).unwrap().double_value(&[]);
+        assert!((all - single).abs() < 1e-6, "nine equal outputs cost what one does: {all} vs {single}");
         let err = photometric_loss_multi(&img, &img, &[d1], &[0.5, 2.0], &cfg).unwrap_err().to_string();
         assert!(err.contains("1 disparity outputs but 2"), "{err}");
     }

@@ -3,13 +3,13 @@
 //! averaged over colour channels (as in the implementations the paper cites, PASMnet and
 //! Monodepth2).
 //!
-//! **Disparity scale.** The paper writes the term on D_L with λ2 = 10. On raw pixel disparities that
-//! weight would be resolution dependent (disparity, and so its gradient, grows with image width) and
-//! about 100× PASMnet's (0.1 on raw disparity, the loss the paper cites). The default therefore
-//! divides the disparity by the image width ([`DisparityScale::ImageWidth`], Monodepth's convention):
-//! the term is then invariant to resizing the pair, and λ2 = 10 acts on raw pixels as 10/W ≈ 0.01–0.02
-//! for W = 500–1248, the order of PASMnet's weight. [`DisparityScale::MeanNormalized`] (Monodepth2,
-//! `d / mean(d)` per image) and [`DisparityScale::Raw`] (the equation as printed) are available.
+//! **Disparity scale.** The paper writes the term on D_L with λ2 = 10, so the default is the
+//! equation as printed, on pixel disparities ([`DisparityScale::Raw`], the paper config's choice).
+//! That weight is resolution dependent (disparity, and so its gradient, grows with image width) and
+//! about 100× PASMnet's (0.1 on raw disparity, the loss the paper cites), so two named alternatives
+//! exist: [`DisparityScale::ImageWidth`] (`d / W`, Monodepth's convention: invariant to resizing, λ2
+//! then acts on pixels as 10/W) and [`DisparityScale::MeanNormalized`] (Monodepth2's `d / mean(d)`
+//! per image, independent of the scene's depth range and of the width; the main job's choice).
 
 use crate::tensors::{dims4, disparity4};
 use serde::{Deserialize, Serialize};
@@ -20,9 +20,9 @@ use tch::Tensor;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DisparityScale {
-    /// Pixel disparity as printed in the paper's equation.
+    /// Pixel disparity as printed in the paper's equation (default).
     Raw,
-    /// `d / W`, W the image width (default; resolution invariant).
+    /// `d / W`, W the image width (resolution invariant).
     ImageWidth,
     /// `d / mean(d)` per image (Monodepth2).
     MeanNormalized,
@@ -38,7 +38,7 @@ pub struct SmoothnessConfig {
 
 impl Default for SmoothnessConfig {
     fn default() -> Self {
-        Self { scale: DisparityScale::ImageWidth }
+        Self { scale: DisparityScale::Raw }
     }
 }
 

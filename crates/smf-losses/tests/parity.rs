@@ -87,7 +87,7 @@ fn every_loss_matches_the_pytorch_reference() {
     let ild = disparity_difference_loss(&d_aug, &disp, &mask, &dd).unwrap();
 
     // supervised: nine noisy predictions of the real ground truth, labels ≥ 40 px ignored
-    let sup_cfg = smf_losses::SupervisedConfig { max_disparity: 40.0, ..cfg.supervised };
+    let sup_cfg = cfg.supervised.for_model(40.0);
     let sup_preds: Vec<Tensor> = (0..9).map(|i| disp.shallow_clone() + Tensor::randn_like(&disp) * (0.2 + i as f64 * 0.3)).collect();
     let supervised = supervised_loss(&sup_preds, &gt, &CFNET_OUTPUT_WEIGHTS, &sup_cfg).unwrap();
 
@@ -128,7 +128,7 @@ fn every_loss_matches_the_pytorch_reference() {
         ("tau_warp".into(), scalar(dd.tau_warp)),
         ("beta".into(), scalar(dd.beta)),
         ("gt".into(), gt),
-        ("max_disparity".into(), scalar(sup_cfg.max_disparity)),
+        ("max_disparity".into(), scalar(sup_cfg.max_disparity.unwrap())),
         ("sup_preds".into(), Tensor::stack(&sup_preds, 0)),
         ("sup_weights".into(), Tensor::from_slice(&CFNET_OUTPUT_WEIGHTS)),
     ];

@@ -183,11 +183,12 @@ impl Default for ParamsConfig {
 }
 
 /// The preset names with a file in `configs/`.
-pub const PRESETS: [&str; 6] = ["tiny", "sam_vit_b", "sam_vit_l", "dinov2_vit_l", "dam_v2_vit_l", "cfnet"];
+pub const PRESETS: [&str; 7] = ["tiny", "dinov2_vit_s", "sam_vit_b", "sam_vit_l", "dinov2_vit_l", "dam_v2_vit_l", "cfnet"];
 
 fn preset_text(name: &str) -> Option<&'static str> {
     Some(match name {
         "tiny" => include_str!("../../../configs/tiny.toml"),
+        "dinov2_vit_s" => include_str!("../../../configs/dinov2_vit_s.toml"),
         "sam_vit_b" => include_str!("../../../configs/sam_vit_b.toml"),
         "sam_vit_l" => include_str!("../../../configs/sam_vit_l.toml"),
         "dinov2_vit_l" => include_str!("../../../configs/dinov2_vit_l.toml"),

@@ -67,7 +67,7 @@ impl SmFormer {
                 tweak(&mut vfm);
                 let bb = smf_vfm::build_backbone(root.set_group(cfg.params.backbone.group) / BACKBONE_PREFIX, &vfm)?;
                 if let Some(path) = &b.checkpoint {
-                    smf_vfm::load_pretrained(vs, bb.var_prefix(), path, &vfm)?;
+                    smf_vfm::load_pretrained(vs, bb.var_prefix(), smf_vfm::resolve_weights(path)?, &vfm)?;
                 }
                 Some(bb)
             }
@@ -166,6 +166,14 @@ impl SmFormer {
         let b = left.size()[0];
         let maps = self.backbone_features(&Tensor::cat(&[left, right], 0))?;
         Ok(maps.map(|maps| maps.iter().map(|m| (m.narrow(0, 0, b), m.narrow(0, b, b))).unzip()))
+    }
+
+    /// Whether the variable `name` may be absent from a stereo checkpoint: a frozen backbone whose
+    /// weights come from its own file (`backbone.checkpoint`, e.g. the cached DINOv2-S) is loaded
+    /// at build time, so shipped stereo weights leave it out.
+    pub fn loaded_with_backbone(&self, name: &str) -> bool {
+        let cached = self.cfg.backbone.as_ref().is_some_and(|b| b.checkpoint.is_some());
+        cached && !self.cfg.params.backbone.trainable && name.starts_with(&format!("{BACKBONE_PREFIX}."))
     }
 
     /// Trainability and optimiser group of the variable `name`: the backbone's under its prefix,

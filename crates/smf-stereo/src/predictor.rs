@@ -5,7 +5,7 @@
 
 use crate::model::SmFormer;
 use crate::config::StereoConfig;
-use smf_core::checkpoint::{Checkpoint, LoadMode, LoadReport, RenameRules};
+use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
 use smf_core::{imagenet_normalize, pad_to_multiple, Error, PadMode, Result};
 use std::path::Path;
 use tch::nn::VarStore;
@@ -16,6 +16,7 @@ use tch::{Device, Kind, Tensor};
 pub struct Predictor {
     vs: VarStore,
     model: SmFormer,
+    scale: f64,
 }
 
 /// Bring `[3, H, W]` or `[B, 3, H, W]` RGB in 0..1 to `[B, 3, H, W]` float, checking it.
@@ -53,12 +54,28 @@ impl Predictor {
     pub fn new(cfg: &StereoConfig, device: Device) -> Result<Self> {
         let vs = VarStore::new(device);
         let model = SmFormer::build(&vs, cfg)?;
-        Ok(Self { vs, model })
+        Ok(Self { vs, model, scale: 1.0 })
+    }
+
+    /// Run the network on the pair resized by `scale` (0 < scale ≤ 1: area-averaged down, the
+    /// disparity upsampled bilinearly and multiplied back). For search ranges beyond the range the
+    /// network was trained on: disparities shrink with the image, so they stay inside it.
+    pub fn with_scale(mut self, scale: f64) -> Result<Self> {
+        if !(scale > 0.0 && scale <= 1.0) {
+            return Err(Error::invalid("inference scale", format!("must be in (0, 1], got {scale}")));
+        }
+        self.scale = scale;
+        Ok(self)
+    }
+
+    /// The inference scale (1 = full resolution).
+    pub fn scale(&self) -> f64 {
+        self.scale
     }
 
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
-        Self { vs, model }
+        Self { vs, model, scale: 1.0 }
     }
 
     /// The network.
@@ -81,11 +98,17 @@ impl Predictor {
         self.model.config()
     }
 
-    /// Load a checkpoint strictly (every variable present, no stray keys, equal shapes) after `rules`.
+    /// Load a checkpoint strictly (every variable present, no stray keys, equal shapes) after `rules`;
+    /// a frozen backbone with its own cached weights may be absent from it.
     pub fn load_checkpoint(&mut self, path: impl AsRef<Path>, rules: &RenameRules) -> Result<LoadReport> {
         let mut ck = Checkpoint::open(path)?;
         ck.apply(rules)?;
-        ck.load_into(&self.vs, LoadMode::Strict)
+        self.load_opened(&ck)
+    }
+
+    /// [`Predictor::load_checkpoint`] of an opened, renamed checkpoint.
+    pub fn load_opened(&self, ck: &Checkpoint) -> Result<LoadReport> {
+        ck.load_into_except(&self.vs, |k| self.model.loaded_with_backbone(k))
     }
 
     /// Left-view disparity `[B, H, W]` (pixels) for RGB images in 0..1, `[3, H, W]` or `[B, 3, H, W]`, any size.
@@ -103,7 +126,17 @@ impl Predictor {
     }
 
     fn run(&self, left: &Tensor, right: &Tensor) -> Result<Tensor> {
-        infer(&self.model, &left.to_device(self.device()), &right.to_device(self.device()))
+        let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
+        if self.scale == 1.0 {
+            return infer(&self.model, &l, &r);
+        }
+        let s = l.size();
+        let small = [((s[2] as f64 * self.scale).round() as i64).max(1), ((s[3] as f64 * self.scale).round() as i64).max(1)];
+        let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
+        let d = infer(&self.model, &down(&l)?, &down(&r)?)?;
+        // back to full size; disparities grow by the exact width ratio
+        let up = d.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)?;
+        Ok(up * (s[3] as f64 / small[1] as f64))
     }
 }
 

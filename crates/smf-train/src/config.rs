@@ -23,6 +23,10 @@ pub struct StageConfig {
     pub enabled: bool,
     /// Training data.
     pub data: DataSpec,
+    /// Serve the data with a classical teacher's proxy labels in place of any ground truth
+    /// (fine-tuning only; `[<stage>.teacher]`, files written by `cargo xtask teacher`).
+    #[serde(default)]
+    pub teacher: Option<smf_data::teacher::TeacherConfig>,
     /// Optimiser steps.
     pub steps: u64,
     /// Samples per step.
@@ -46,6 +50,16 @@ pub struct StageConfig {
     /// Fine-tuning: steps over which the occlusion ratio α grows from 0 to its maximum (§3.4).
     #[serde(default)]
     pub occlusion_ramp_steps: u64,
+}
+
+/// Where the reference method's maps are (`[eval.reference]`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceConfig {
+    /// Its name in the printed line (e.g. `opencv_sgbm`).
+    pub method: String,
+    /// Appended to the left image's stem (e.g. `.sgbm.pfm`, as `cargo xtask teacher` writes).
+    pub suffix: String,
 }
 
 fn yes() -> bool {
@@ -75,6 +89,10 @@ pub struct EvalConfig {
     /// Evaluate on at most this many images.
     #[serde(default)]
     pub max_images: Option<usize>,
+    /// A classical method's disparity maps stored beside the left images, scored once with the
+    /// same metric code (`reference <name> method=... epe= bad2= d1= density=`, holes as errors).
+    #[serde(default)]
+    pub reference: Option<ReferenceConfig>,
 }
 
 /// Everything a run needs.
@@ -199,6 +217,26 @@ impl TrainConfig {
     }
 
     /// The configuration as TOML (written into the run folder and into checkpoints).
+    /// Every classical-matcher job this run needs: the fine-tuning pairs' teacher maps and the
+    /// evaluation set's reference maps, without duplicates (what `cargo xtask teacher` runs).
+    pub fn teacher_jobs(&self) -> Result<Vec<crate::eval::TeacherJob>> {
+        let mut jobs: Vec<crate::eval::TeacherJob> = Vec::new();
+        let max = self.maxdisp.unwrap_or(192) as f64;
+        for stage in [&self.pretrain, &self.finetune].into_iter().flatten().filter(|s| s.enabled) {
+            if let Some(t) = &stage.teacher {
+                jobs.extend(crate::eval::teacher_jobs(stage.data.open()?.as_ref(), &t.suffix, t.max_disp)?);
+            }
+        }
+        if let Some(ev) = self.eval.as_ref().filter(|e| e.enabled) {
+            if let Some(r) = &ev.reference {
+                jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), &r.suffix, max)?);
+            }
+        }
+        let mut seen = std::collections::HashSet::new();
+        jobs.retain(|j| seen.insert(j.out.clone()));
+        Ok(jobs)
+    }
+
     pub fn to_toml(&self) -> Result<String> {
         smf_core::config::to_toml(self)
     }
@@ -211,7 +249,6 @@ mod tests {
     #[test]
     fn defaults_parse_and_overrides_merge() {
         let d = TrainConfig::load(None).unwrap();
-        assert_eq!(d.model, "tiny");
         assert!(d.pretrain.is_some() && d.finetune.is_some() && d.eval.is_some());
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("mine.toml");
@@ -226,6 +263,26 @@ mod tests {
         let text = d.to_toml().unwrap();
         std::fs::write(&p, text).unwrap();
         assert_eq!(TrainConfig::load(Some(&p)).unwrap(), d);
+    }
+
+    /// The main job: the real-weights network from the shipped pre-training, adapted with the
+    /// teacher and Monodepth2's smoothness scale, scored beside SGBM (docs/accuracy.md).
+    #[test]
+    fn the_main_job_config_is_the_real_weights_adaptation() {
+        let d = TrainConfig::load(None).unwrap();
+        assert_eq!(d.model, "dinov2_vit_s");
+        assert_eq!(d.init.as_deref(), Some(Path::new("weights/dinov2_vit_s_synthetic.safetensors")));
+        assert!(!d.pretrain.as_ref().unwrap().enabled, "pre-training is the shipped weights' job");
+        let f = d.finetune.as_ref().unwrap();
+        assert_eq!(f.teacher.as_ref().map(|t| t.suffix.as_str()), Some(".sgbm.pfm"));
+        assert!(f.occlusion_ramp_steps > 0 && f.crop.iter().all(|c| c % 32 == 0));
+        assert_eq!(d.losses.smoothness.scale, smf_losses::DisparityScale::MeanNormalized);
+        assert!(d.losses.weights.teacher > 0.0);
+        let r = d.eval.as_ref().unwrap().reference.as_ref().unwrap();
+        assert_eq!((r.method.as_str(), r.suffix.as_str()), ("opencv_sgbm", ".sgbm.pfm"));
+        let jobs = d.teacher_jobs().unwrap();
+        assert_eq!(jobs.len(), 1, "teacher and reference share Motorcycle's one SGBM map: {jobs:?}");
+        assert_eq!((jobs[0].out.file_name().unwrap().to_str(), jobs[0].max_disp), (Some("im0.sgbm.pfm"), 68.0));
     }
 
     #[test]

@@ -52,3 +52,57 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
     }
     Ok(Evaluation { metrics: total, first })
 }
+
+/// Score a classical method's stored maps (`<left stem><suffix>` beside each left image; +inf, NaN
+/// or ≤ 0 where it has no value) on up to `max_images` samples, holes counted as errors. Returns
+/// the pooled metrics (their `density()` is the share of GT pixels the method covered).
+pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<usize>) -> Result<Metrics> {
+    let n = max_images.map_or(data.len(), |m| m.min(data.len()));
+    let mut total = Metrics::default();
+    for i in 0..n {
+        let sample = data.get(i)?;
+        let gt = sample.disparity.as_ref().ok_or_else(|| Error::invalid(&sample.name, "has no ground truth to evaluate against"))?;
+        let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "a reference needs a dataset read from files"))?;
+        let path = smf_data::teacher::teacher_path(&files.left, suffix);
+        let map = smf_data::formats::read_disparity(&path)?;
+        if (map.width, map.height) != (gt.width, gt.height) {
+            return Err(Error::invalid(path.display().to_string(), format!("is {}x{} but the ground truth is {}x{}", map.width, map.height, gt.width, gt.height)));
+        }
+        let pred: Vec<f32> = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok && *d > 0.0 { *d } else { f32::INFINITY }).collect();
+        total.add(&evaluate_map(&pred, gt, None, &EvalOptions { max_disp: None, dense: true })?);
+    }
+    Ok(total)
+}
+
+/// One pair a classical matcher must process for a run: its images, where the map goes, and the
+/// search range (the pair's calibrated `ndisp` when it has one, else `default_max_disp`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TeacherJob {
+    /// Left image.
+    pub left: std::path::PathBuf,
+    /// Right image.
+    pub right: std::path::PathBuf,
+    /// The map to write (`<left stem><suffix>`).
+    pub out: std::path::PathBuf,
+    /// Search range in pixels.
+    pub max_disp: f64,
+}
+
+/// The jobs of every pair of `data` for maps named with `suffix`.
+pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: f64) -> Result<Vec<TeacherJob>> {
+    (0..data.len())
+        .map(|i| {
+            let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "classical maps need a dataset read from files"))?;
+            let ndisp = match &files.calibration {
+                Some(c) => smf_data::Calibration::read(c)?.ndisp.map(f64::from),
+                None => None,
+            };
+            Ok(TeacherJob {
+                left: files.left.clone(),
+                right: files.right.clone(),
+                out: smf_data::teacher::teacher_path(&files.left, suffix),
+                max_disp: ndisp.unwrap_or(default_max_disp),
+            })
+        })
+        .collect()
+}

@@ -8,6 +8,9 @@ use smf_stereo::{FeatureNet, SmFormer, StereoConfig};
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
+/// The pyramid level the pixel-wise contrastive loss reads (1/4, `gw3`; see smf-stereo).
+pub const CONTRASTIVE_LEVEL: usize = 1;
+
 /// Prefix of the feature extractor's variables (both in the query and in the key store).
 pub const FEATURES_PREFIX: &str = "feature_extraction.";
 
@@ -41,7 +44,7 @@ impl TrainNet {
 
     /// Channels of the features the contrastive loss reads (the queue's key size).
     pub fn contrastive_dim(&self) -> i64 {
-        self.model.config().features.gwc_channels[crate::steps::CONTRASTIVE_LEVEL]
+        self.model.config().features.gwc_channels[CONTRASTIVE_LEVEL]
     }
 
     /// Trainable query variables with their optimiser group, in name order.
@@ -72,20 +75,25 @@ impl TrainNet {
     /// Restore [`TrainNet::state`]; with `with_key = false` the key encoder is re-copied from the
     /// query network (starting a new stage from weights only).
     pub fn load_state(&self, get: &impl Fn(&str) -> Option<Tensor>, with_key: bool) -> Result<()> {
-        copy_into(&self.vs, "model", get)?;
+        copy_into(&self.vs, "model", get, |n| self.model.loaded_with_backbone(n))?;
         if with_key {
-            copy_into(&self.key_vs, "key", get)
+            copy_into(&self.key_vs, "key", get, |_| false)
         } else {
             self.ema.copy_from_online()
         }
     }
 }
 
-fn copy_into(vs: &VarStore, prefix: &str, get: &impl Fn(&str) -> Option<Tensor>) -> Result<()> {
+fn copy_into(vs: &VarStore, prefix: &str, get: &impl Fn(&str) -> Option<Tensor>, optional: impl Fn(&str) -> bool) -> Result<()> {
     tch::no_grad(|| {
         for (name, mut var) in vs.variables() {
             let key = format!("{prefix}.{name}");
-            let src = get(&key).ok_or_else(|| Error::invalid("checkpoint", format!("{key} is missing")))?;
+            let Some(src) = get(&key) else {
+                if optional(&name) {
+                    continue; // a frozen backbone loaded from its own cached weights
+                }
+                return Err(Error::invalid("checkpoint", format!("{key} is missing")));
+            };
             if src.size() != var.size() {
                 return Err(Error::shape(format!("checkpoint {key}"), format!("{:?}", var.size()), src.size()));
             }

@@ -3,17 +3,14 @@
 //! fine-tuning of §3 (standard branch θ, augmented branch through the EMA key encoder ξ and the
 //! shared cost head, right view by the flip trick for the left-right check).
 
-use crate::network::TrainNet;
+use crate::network::{TrainNet, CONTRASTIVE_LEVEL};
 use smf_core::{imagenet_normalize, Result};
 use smf_losses::{
     disparity_difference_loss, flip_for_right_view, left_right_mask, photometric_loss_multi, smoothness_loss,
-    stereo_contrastive_loss, supervised_loss, KeyQueue, LossConfig, LossTerms, Objective,
+    stereo_contrastive_loss, supervised_loss, KeyQueue, LossConfig, LossTerms, Objective, SupervisedConfig,
 };
 use smf_losses::disparity_difference::right_from_flipped;
 use tch::Tensor;
-
-/// The pyramid level the pixel-wise contrastive loss reads (1/4, `gw3`; see smf-stereo).
-pub const CONTRASTIVE_LEVEL: usize = 1;
 
 /// A training pair: RGB in 0..1, `[B, 3, H, W]`, H and W multiples of 32.
 #[derive(Debug)]
@@ -24,11 +21,17 @@ pub struct Pair<'a> {
     pub right: &'a Tensor,
 }
 
+/// The supervised loss's settings for this network: labels outside its search range are masked
+/// (CFNet: `0 < gt < maxdisp`).
+pub fn supervised_config(net: &TrainNet, cfg: &LossConfig) -> SupervisedConfig {
+    cfg.supervised.for_model(net.model.config().cost.maxdisp as f64)
+}
+
 /// Supervised step: `gt` `[B, H, W]` (invalid pixels 0 or non-finite).
 pub fn supervised(net: &TrainNet, pair: Pair<'_>, gt: &Tensor, cfg: &LossConfig) -> Result<Objective> {
     let out = net.model.forward_t(&imagenet_normalize(pair.left), &imagenet_normalize(pair.right), true)?;
     let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
-    let loss = supervised_loss(maps, gt, &cfg.output_weights, &cfg.supervised)?;
+    let loss = supervised_loss(maps, gt, &cfg.output_weights, &supervised_config(net, cfg))?;
     let value = loss.f_double_value(&[])?;
     Ok(Objective { total: loss, values: vec![("supervised", value), ("total", value)] })
 }
@@ -51,12 +54,32 @@ fn as_slices(v: &Option<(Vec<Tensor>, Vec<Tensor>)>) -> (Option<&[Tensor]>, Opti
     }
 }
 
-/// Self-supervised step (§3.5): `standard` and `augmented` share geometry (same crop).
+/// The right view's disparity for the left-right check (§3.4, M_v), by the flip trick, without
+/// gradient and with BatchNorm in the same (training) mode as the left view's pass, so both maps
+/// come from the same normalisation.
+pub fn right_view_disparity(net: &TrainNet, left: &Tensor, right: &Tensor) -> Result<Tensor> {
+    tch::no_grad(|| {
+        let (fr_in, fl_in) = flip_for_right_view(left, right)?;
+        right_from_flipped(&net.model.forward_t(&fr_in, &fl_in, true)?.disparity)
+    })
+}
+
+/// The teacher term: Smooth-L1 of every output to the proxy labels `teacher` `[B, H, W]` (0 or
+/// non-finite where the teacher has no value), a weighted mean over the outputs so λ_t means what it
+/// says, masked to the network's search range.
+pub fn teacher_loss(net: &TrainNet, maps: &[Tensor], teacher: &Tensor, cfg: &LossConfig) -> Result<Tensor> {
+    let sum: f64 = cfg.output_weights.iter().sum();
+    Ok(supervised_loss(maps, teacher, &cfg.output_weights, &supervised_config(net, cfg))? / sum)
+}
+
+/// Self-supervised step (§3.5): `standard` and `augmented` share geometry (same crop); `teacher`
+/// proxy labels `[B, H, W]` add the teacher term when the stage has them.
 pub fn self_supervised(
     net: &TrainNet,
     queue: &KeyQueue,
     standard: Pair<'_>,
     augmented: Pair<'_>,
+    teacher: Option<&Tensor>,
     cfg: &LossConfig,
     rng: &mut impl rand::Rng,
 ) -> Result<SelfSupervisedOutput> {
@@ -77,10 +100,7 @@ pub fn self_supervised(
     })?;
     let d_aug = net.model.head.forward_t(&kl, &kr, size, true)?.disparity;
     // right view by the flip trick, for the left-right check only
-    let d_right = tch::no_grad(|| -> Result<Tensor> {
-        let (fr_in, fl_in) = flip_for_right_view(&ln, &rn)?;
-        right_from_flipped(&net.model.forward_t(&fr_in, &fl_in, false)?.disparity)
-    })?;
+    let d_right = right_view_disparity(net, &ln, &rn)?;
     let d_left = &out.disparity;
     let mask = left_right_mask(&d_left.detach(), &d_right, cfg.disparity_difference.tau_warp)?;
     let valid_fraction = mask.f_mean(tch::Kind::Float)?.f_double_value(&[])?;
@@ -96,6 +116,10 @@ pub fn self_supervised(
         smooth: Some(smoothness_loss(d_left, standard.left, &cfg.smoothness)?),
         contrastive: Some(flc.loss),
         disparity_difference: Some(disparity_difference_loss(&d_aug, d_left, &mask, &cfg.disparity_difference)?),
+        teacher: match teacher {
+            Some(t) if cfg.weights.teacher > 0.0 => Some(teacher_loss(net, maps, t, cfg)?),
+            _ => None,
+        },
     };
     Ok(SelfSupervisedOutput { objective: terms.combine(&cfg.weights)?, new_keys: flc.new_keys, valid_fraction })
 }

@@ -169,6 +169,13 @@ impl Trainer {
     /// Run every enabled stage; stops early (returning what was done) when `stop` is set.
     pub fn run(&mut self) -> Result<Vec<StageReport>> {
         let mut reports = Vec::new();
+        self.print_reference()?;
+        let pretrains = self.cfg.pretrain.as_ref().is_some_and(|c| c.enabled);
+        if !pretrains && self.cfg.init.is_some() && !self.opts.resume {
+            // the pre-trained network the run starts from, scored like a finished pre-training
+            let mut state = self.fresh_state(Stage::Pretrain);
+            self.evaluate(Stage::Pretrain, &mut state)?;
+        }
         for stage in [Stage::Pretrain, Stage::Finetune] {
             let cfg = match stage {
                 Stage::Pretrain => self.cfg.pretrain.clone(),
@@ -186,6 +193,33 @@ impl Trainer {
         Ok(reports)
     }
 
+    fn fresh_state(&self, stage: Stage) -> RunState {
+        RunState {
+            stage: stage.name().into(),
+            step: 0,
+            epoch: 0,
+            batch_in_epoch: 0,
+            seed: self.cfg.seed,
+            skipped_in_a_row: 0,
+            best: None,
+            config: self.config_toml.clone(),
+        }
+    }
+
+    /// `reference <name> method=<m> epe= bad2= d1= density=`: the classical baseline on the
+    /// evaluation set, scored by the same metric code as the network (holes count as errors).
+    fn print_reference(&mut self) -> Result<()> {
+        let Some(ev) = self.cfg.eval.clone().filter(|e| e.enabled) else { return Ok(()) };
+        let Some(r) = &ev.reference else { return Ok(()) };
+        if !self.is_main() {
+            return Ok(());
+        }
+        let m = crate::eval::evaluate_reference(ev.data.open()?.as_ref(), &r.suffix, ev.max_images)?;
+        println!("reference {} method={} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, r.method, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
+        let rec = serde_json::json!({"reference": r.method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
+        self.log.write(&rec)
+    }
+
     fn optimizer(&self) -> Result<AdamW> {
         let groups = self
             .cfg
@@ -198,7 +232,10 @@ impl Trainer {
     }
 
     fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {
-        let data = cfg.data.open()?;
+        let mut data = cfg.data.open()?;
+        if let Some(t) = &cfg.teacher {
+            data = std::sync::Arc::new(smf_data::teacher::TeacherDataset::new(data, t.clone())?);
+        }
         let lc = LoaderConfig {
             batch_size: cfg.batch_size,
             crop: Some(cfg.crop),
@@ -246,16 +283,7 @@ impl Trainer {
         if stage == Stage::Finetune && restored.is_none() {
             self.net.ema.copy_from_online()?; // ξ starts at the pre-trained θ
         }
-        let mut state = restored.unwrap_or_else(|| RunState {
-            stage: stage.name().into(),
-            step: 0,
-            epoch: 0,
-            batch_in_epoch: 0,
-            seed: self.cfg.seed,
-            skipped_in_a_row: 0,
-            best: None,
-            config: self.config_toml.clone(),
-        });
+        let mut state = restored.unwrap_or_else(|| self.fresh_state(stage));
         let loader = self.loader(stage, cfg)?;
         let mut report = StageReport { stage, steps: state.step, eval: None, losses: Vec::new(), completed: false, checkpoint: None };
         let bar = self.progress(stage, cfg.steps, state.step);
@@ -336,7 +364,9 @@ impl Trainer {
             Stage::Finetune => {
                 let missing = || Error::invalid("loader", "fine-tuning needs the augmented branch");
                 let aug = Pair { left: tb.aug_left.as_ref().ok_or_else(missing)?, right: tb.aug_right.as_ref().ok_or_else(missing)? };
-                let out = steps::self_supervised(&self.net, queue, pair, aug, &self.cfg.losses, &mut rng)?;
+                // the batch's disparity is the teacher's proxy when the stage has one (never GT)
+                let teacher = cfg.teacher.as_ref().and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
+                let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, &mut rng)?;
                 record.insert("valid_fraction".into(), out.valid_fraction);
                 (out.objective, Some(out.new_keys))
             }

@@ -35,4 +35,4 @@ pub use config::{EncoderConfig, Precision, RuntimeConfig, VfmConfig, PRESETS};
 pub use dinov2::{DepthAnythingV2, Dinov2, Dinov2Config};
 pub use sam::{SamConfig, SamEncoder};
 pub use smf_core::Backbone;
-pub use weights::{convert_checkpoint, load_pretrained, ConvertReport};
+pub use weights::{convert_checkpoint, load_pretrained, resolve_weights, ConvertReport};

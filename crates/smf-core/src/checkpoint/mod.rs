@@ -158,22 +158,52 @@ impl Checkpoint {
 
     /// Copy the checkpoint into `vs` (keeping each variable's dtype and device) and report.
     pub fn load_into(&self, vs: &VarStore, mode: LoadMode) -> Result<LoadReport> {
+        if mode == LoadMode::Strict {
+            self.load_into_except(vs, |_| false)
+        } else {
+            self.load_into_unchecked(vs)
+        }
+    }
+
+    /// A strict load in which the variables `may_be_missing` accepts can be absent from the file
+    /// (they keep their values, e.g. a frozen backbone loaded from its own cached weights); any
+    /// other missing, unexpected or mis-shaped key is an error and nothing is written.
+    pub fn load_into_except(&self, vs: &VarStore, may_be_missing: impl Fn(&str) -> bool) -> Result<LoadReport> {
+        let mut report = self.report(vs);
+        let missing = std::mem::take(&mut report.missing);
+        let (_, really): (Vec<String>, Vec<String>) = missing.into_iter().partition(|k| may_be_missing(k));
+        report.missing = really;
+        if !report.is_clean() {
+            return Err(Error::CheckpointMismatch { path: self.path.clone(), report });
+        }
+        let loaded = self.load_into_unchecked(vs)?.loaded;
+        Ok(LoadReport { loaded, ..report })
+    }
+
+    fn report(&self, vs: &VarStore) -> LoadReport {
         let vars = vs.variables();
         let mut report = LoadReport::default();
-        let mut pending = Vec::new();
         for (name, var) in &vars {
             match self.tensors.get(name) {
                 None => report.missing.push(name.clone()),
                 Some(src) if src.size() != var.size() => report.mismatched.push((name.clone(), var.size(), src.size())),
-                Some(src) => pending.push((var, src)),
+                Some(_) => {}
             }
         }
         report.unexpected = self.tensors.keys().filter(|k| !vars.contains_key(*k)).cloned().collect();
         report.missing.sort();
         report.mismatched.sort();
-        if mode == LoadMode::Strict && !report.is_clean() {
-            return Err(Error::CheckpointMismatch { path: self.path.clone(), report });
-        }
+        report
+    }
+
+    /// Copy every tensor whose name and shape match a variable; report the rest.
+    fn load_into_unchecked(&self, vs: &VarStore) -> Result<LoadReport> {
+        let mut report = self.report(vs);
+        let vars = vs.variables();
+        let pending: Vec<(&Tensor, &Tensor)> = vars
+            .iter()
+            .filter_map(|(name, var)| self.tensors.get(name).filter(|src| src.size() == var.size()).map(|src| (var, src)))
+            .collect();
         tch::no_grad(|| -> Result<()> {
             for (var, src) in &pending {
                 let mut var = (*var).shallow_clone();

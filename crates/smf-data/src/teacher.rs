@@ -1,0 +1,130 @@
+//! Teacher labels for label-free adaptation (notes/self_supervised_stereo.md, "Classical stereo as
+//! a teacher"; an addition to the paper behind `[finetune.teacher]`): a classical matcher's
+//! confidence-filtered disparity for each unlabeled pair, stored beside its left image as
+//! `<left stem><suffix>` (default `im0.sgbm.pfm` for `im0.png`, written by `cargo xtask teacher`),
+//! with +inf / NaN / 0 where the matcher gave no value. [`TeacherDataset`] serves the pairs with
+//! that map in place of any ground truth, so the ground truth of the target can never leak into
+//! adaptation.
+
+use crate::{Dataset, DisparityMap, StereoSample};
+use smf_core::{Error, Result};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Where teacher labels are read from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TeacherConfig {
+    /// Appended to the left image's stem to name its teacher map.
+    pub suffix: String,
+    /// The matcher's search range in pixels when the pair's calibration gives none (`ndisp`).
+    pub max_disp: f64,
+}
+
+impl Default for TeacherConfig {
+    fn default() -> Self {
+        Self { suffix: ".sgbm.pfm".into(), max_disp: 192.0 }
+    }
+}
+
+/// The teacher map of a pair whose left image is `left`.
+pub fn teacher_path(left: &Path, suffix: &str) -> PathBuf {
+    let stem = left.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    left.with_file_name(format!("{stem}{suffix}"))
+}
+
+/// A file dataset whose samples carry the teacher's disparity instead of their ground truth.
+pub struct TeacherDataset {
+    inner: Arc<dyn Dataset>,
+    cfg: TeacherConfig,
+}
+
+impl TeacherDataset {
+    /// Wrap `inner`; every sample must come from files and have its teacher map.
+    pub fn new(inner: Arc<dyn Dataset>, cfg: TeacherConfig) -> Result<Self> {
+        for i in 0..inner.len() {
+            let path = Self::path_of(inner.as_ref(), &cfg, i)?;
+            if !path.is_file() {
+                return Err(Error::invalid(path.display().to_string(), "teacher disparity missing: run `cargo xtask teacher --config <your training config>`"));
+            }
+        }
+        Ok(Self { inner, cfg })
+    }
+
+    fn path_of(inner: &dyn Dataset, cfg: &TeacherConfig, index: usize) -> Result<PathBuf> {
+        let files = inner.files(index).ok_or_else(|| {
+            Error::invalid(inner.name(), "teacher labels need a dataset read from files (not synthetic scenes)")
+        })?;
+        Ok(teacher_path(&files.left, &cfg.suffix))
+    }
+
+    /// The teacher map file of sample `index`.
+    pub fn teacher_file(&self, index: usize) -> Result<PathBuf> {
+        Self::path_of(self.inner.as_ref(), &self.cfg, index)
+    }
+}
+
+impl Dataset for TeacherDataset {
+    fn len(&self) -> usize {
+        self.inner.len()
+    }
+
+    fn get(&self, index: usize) -> Result<StereoSample> {
+        let mut sample = self.inner.get(index)?;
+        let path = self.teacher_file(index)?;
+        let proxy: DisparityMap = crate::formats::read_disparity(&path)?;
+        if (proxy.width, proxy.height) != (sample.left.width, sample.left.height) {
+            return Err(Error::invalid(
+                path.display().to_string(),
+                format!("teacher map is {}x{} but the pair is {}x{}", proxy.width, proxy.height, sample.left.width, sample.left.height),
+            ));
+        }
+        // 0, negative and non-finite values mark the matcher's holes
+        let holes = |(d, ok): (&f32, &bool)| if *ok && *d > 0.0 { *d } else { f32::INFINITY };
+        let data = proxy.data.iter().zip(&proxy.valid).map(holes).collect();
+        sample.disparity = Some(DisparityMap::from_values(proxy.width, proxy.height, data));
+        sample.nonocc = None;
+        Ok(sample)
+    }
+
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn files(&self, index: usize) -> Option<&crate::SampleFiles> {
+        self.inner.files(index)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn teacher_maps_replace_the_ground_truth_of_the_real_pair() {
+        let root = smf_core::workspace_root().join("data/motorcycle");
+        let inner = crate::spec::DataSpec::Middlebury { root: root.clone() }.open().unwrap();
+        let gt = inner.get(0).unwrap().disparity.unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["im0.png", "im1.png", "calib.txt", "disp0GT.pfm"] {
+            std::fs::copy(root.join(f), dir.path().join(f)).unwrap();
+        }
+        let inner = crate::spec::DataSpec::Middlebury { root: dir.path().into() }.open().unwrap();
+        let cfg = TeacherConfig::default();
+        let err = TeacherDataset::new(inner.clone(), cfg.clone()).err().unwrap().to_string();
+        assert!(err.contains("im0.sgbm.pfm") && err.contains("cargo xtask teacher"), "{err}");
+        // a teacher with holes (0) and a value elsewhere
+        let mut data = vec![5.0f32; gt.width * gt.height];
+        data[0] = 0.0;
+        crate::formats::write_disparity(dir.path().join("im0.sgbm.pfm"), &DisparityMap::from_values(gt.width, gt.height, data)).unwrap();
+        let ds = TeacherDataset::new(inner, cfg).unwrap();
+        let s = ds.get(0).unwrap();
+        let d = s.disparity.unwrap();
+        assert!(d.data[0].is_infinite() && d.data[1] == 5.0);
+        assert_ne!(d.data, gt.data, "the ground truth is gone");
+        assert_eq!(d.valid_count(), gt.width * gt.height - 1);
+        let synthetic = crate::spec::DataSpec::Synthetic(crate::synthetic::SyntheticConfig { width: 32, height: 16, max_disparity: 8.0, length: 1, ..Default::default() });
+        let err = TeacherDataset::new(synthetic.open().unwrap(), TeacherConfig::default()).err().unwrap().to_string();
+        assert!(err.contains("files"), "{err}");
+    }
+}
