@@ -23,15 +23,30 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    /// From a calibration file's values.
-    pub fn from_calibration(c: &Calibration) -> Self {
-        Self { f: c.f, baseline: c.baseline, doffs: c.doffs, cx: c.cx0, cy: c.cy }
+    /// From a calibration file's values (`what` names the file in errors), checked: a positive
+    /// focal length and baseline, finite principal points, and a `doffs` no larger than the image
+    /// is wide (it is the x-difference of the two principal points).
+    pub fn from_calibration(c: &Calibration, what: &str, width: usize) -> Result<Self> {
+        let g = Self { f: c.f, baseline: c.baseline, doffs: c.doffs, cx: c.cx0, cy: c.cy };
+        if !(g.f.is_finite() && g.f > 0.0) {
+            bail!("{what}: focal length {} (cam0[0][0]) must be positive", g.f);
+        }
+        if !(g.baseline.is_finite() && g.baseline > 0.0) {
+            bail!("{what}: baseline {} must be positive", g.baseline);
+        }
+        if !(g.cx.is_finite() && g.cy.is_finite()) {
+            bail!("{what}: the principal point ({}, {}) must be finite", g.cx, g.cy);
+        }
+        if !(g.doffs.is_finite() && g.doffs.abs() <= width as f64) {
+            bail!("{what}: doffs {} is not a principal-point difference of a {width} px wide image (|doffs| <= {width})", g.doffs);
+        }
+        Ok(g)
     }
 
     /// From `--focal` / `--baseline`, principal point at the centre of a `width × height` image.
     pub fn from_focal_baseline(f: f64, baseline: f64, width: usize, height: usize) -> Result<Self> {
         if !(f.is_finite() && f > 0.0 && baseline.is_finite() && baseline > 0.0) {
-            bail!("--focal {f} / --baseline {baseline}: both must be positive");
+            bail!("--focal {f} / --baseline {baseline}: both must be positive and finite");
         }
         Ok(Self { f, baseline, doffs: 0.0, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 })
     }
@@ -94,11 +109,22 @@ mod tests {
     #[test]
     fn middlebury_formula_and_plain_formula() {
         let c = Calibration::read(smf_core::workspace_root().join("data/motorcycle/calib.txt")).unwrap();
-        let g = Geometry::from_calibration(&c);
+        let g = Geometry::from_calibration(&c, "calib.txt", 741).unwrap();
         let z = g.depth(40.0).unwrap() as f64;
         assert!((z - c.baseline * c.f / (40.0 + c.doffs)).abs() < 1e-2, "{z}");
         let g = Geometry::from_focal_baseline(700.0, 0.5, 101, 51).unwrap();
         assert_eq!((g.depth(35.0), g.depth(0.0), g.cx, g.cy), (Some(10.0), None, 50.0, 25.0));
         assert!(Geometry::from_focal_baseline(-1.0, 0.5, 1, 1).is_err());
+        assert!(Geometry::from_focal_baseline(700.0, f64::INFINITY, 1, 1).is_err());
+        for (bad, needle) in [
+            (Calibration { baseline: 0.0, ..c.clone() }, "baseline"),
+            (Calibration { baseline: -3.0, ..c.clone() }, "baseline"),
+            (Calibration { f: f64::NAN, ..c.clone() }, "focal"),
+            (Calibration { doffs: 1e9, ..c.clone() }, "doffs"),
+            (Calibration { cy: f64::INFINITY, ..c.clone() }, "principal point"),
+        ] {
+            let err = Geometry::from_calibration(&bad, "bad/calib.txt", 741).unwrap_err().to_string();
+            assert!(err.contains("bad/calib.txt") && err.contains(needle), "{err}");
+        }
     }
 }

@@ -227,13 +227,23 @@ fn csv_line(name: &str, protocol: Protocol, rows: &[Row]) -> String {
 /// Run `smf eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
     let protocol = Protocol::of(&a.dataset)?;
+    if a.max_images == Some(0) {
+        bail!("--max-images 0: nothing to evaluate (give at least 1, or leave it out for every pair)");
+    }
     let ds = pairs::open_dataset(&a.dataset, &a.root, a.split)?;
     let n = a.max_images.map_or(ds.len(), |m| m.min(ds.len()));
     let predictor = model::predictor(&a.model)?;
     let (mut total, mut lines) = (Vec::new(), Vec::new());
     for i in 0..n {
         let s = ds.get(i).with_context(|| format!("reading pair {}/{} ({})", i + 1, ds.len(), ds.name()))?;
-        let (pred, _) = model::predict(&predictor, &s.left, &s.right, false).with_context(|| format!("predicting {}", s.name))?;
+        let gt_file = ds.sample_files(i).and_then(|f| f.disparity).map_or_else(|| s.name.clone(), |p| p.display().to_string());
+        let valid = match &s.disparity {
+            Some(g) => g.check_ground_truth(&gt_file)?,
+            None => bail!("{}: no ground truth (evaluation needs the training split)", s.name),
+        };
+        model::check_input(&predictor, &a.model, &s.name, &s.left)?;
+        let (w, h) = (s.left.width, s.left.height);
+        let (pred, _) = model::guard(&s.name, w, h, || model::predict(&predictor, &s.left, &s.right, false))?;
         if let Some(dir) = &a.save {
             let path = dir.join(format!("{}.pfm", s.name));
             smf_data::formats::write_disparity(&path, &pred).with_context(|| format!("writing {}", path.display()))?;
@@ -244,7 +254,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
         lines.push(csv_line(&s.name, protocol, &image));
         pool(&mut total, &image);
-        eprintln!("[{}/{n}] {}", i + 1, s.name);
+        eprintln!("[{}/{n}] {} ({valid} px with ground truth)", i + 1, s.name);
     }
     if let Some(path) = &a.csv {
         let text = lines.join("\n") + "\n";

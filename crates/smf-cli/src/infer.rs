@@ -10,7 +10,8 @@ use anyhow::{bail, Context, Result};
 use smf_data::formats::{write_disparity, write_png8};
 use smf_data::metrics::{evaluate_map, EvalOptions};
 use smf_data::viz::{colorize, error_image};
-use smf_data::{DisparityMap, StereoSample};
+use smf_data::dataset::SampleFiles;
+use smf_data::{Dataset, DisparityMap, StereoSample};
 use smf_stereo::Predictor;
 use std::path::{Path, PathBuf};
 
@@ -48,10 +49,10 @@ impl Format {
 pub struct InferArgs {
     /// Left image, a folder of left images, or a pattern with one '*' in the file name (quote it).
     #[arg(long, requires = "right", conflicts_with = "dataset")]
-    pub left: Option<String>,
+    pub left: Option<PathBuf>,
     /// Right image, folder (same file names as --left) or pattern ('*' = what matched in --left).
     #[arg(long, requires = "left")]
-    pub right: Option<String>,
+    pub right: Option<PathBuf>,
     /// A dataset layout instead of --left/--right: kitti2015, kitti2012, middlebury, middeval3, eth3d, booster, drivingstereo, sceneflow, folder.
     #[arg(long, requires = "root")]
     pub dataset: Option<String>,
@@ -118,6 +119,9 @@ fn ext_of(path: &Path) -> String {
 
 /// A file target with one of `exts`, checked before any work is done.
 fn file_target(flag: &str, path: &Path, exts: &[&str]) -> Result<Target> {
+    if path.is_dir() {
+        bail!("{flag} {}: is a folder; for one pair name a file (.{}), e.g. {}", path.display(), exts.join(", ."), path.join(format!("out.{}", exts[0])).display());
+    }
     let ext = ext_of(path);
     if !exts.contains(&ext.as_str()) {
         let list: Vec<String> = exts.iter().map(|e| format!(".{e}")).collect();
@@ -175,10 +179,72 @@ fn geometry(a: &InferArgs, sample: &StereoSample) -> Result<Geometry> {
     if let (Some(f), Some(b)) = (a.focal, a.baseline) {
         return Geometry::from_focal_baseline(f, b, sample.left.width, sample.left.height);
     }
+    let what = a.calib.as_ref().map_or_else(|| format!("{}: calib.txt", sample.name), |c| format!("--calib {}", c.display()));
     match &sample.calibration {
-        Some(c) => Ok(Geometry::from_calibration(c)),
+        Some(c) => Geometry::from_calibration(c, &what, sample.left.width),
         None => bail!("{}: --depth needs a calib.txt (--calib, or the dataset's) or --focal and --baseline", sample.name),
     }
+}
+
+/// The files every output of the run would be written to, with the flag that asks for each.
+fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, PathBuf)> {
+    let samples: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.sample_files(i)).collect();
+    let with_gt = a.gt.is_some() || samples.iter().any(|s| s.disparity.is_some());
+    let mut out = Vec::new();
+    for (flag, target) in [("--out", &t.disparity), ("--right-disparity", &t.right), ("--viz", &t.viz), ("--depth", &t.depth)] {
+        let paths: Vec<PathBuf> = match target {
+            None => continue,
+            Some(Target::File(p)) => vec![p.clone()],
+            Some(dir) => samples.iter().map(|s| dir.path(&s.name)).collect(),
+        };
+        for p in paths {
+            if flag == "--viz" && with_gt {
+                out.push(("--viz (its error map)".to_string(), error_path(&p)));
+            }
+            if flag == "--depth" {
+                out.push(("--depth (its point cloud)".to_string(), p.with_extension("ply")));
+            }
+            out.push((flag.to_string(), p));
+        }
+    }
+    out
+}
+
+/// One spelling per file: absolute, with the folder resolved where it exists (symlinks, `..`).
+fn same_file_key(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    match (abs.parent().and_then(|d| d.canonicalize().ok()), abs.file_name()) {
+        (Some(dir), Some(name)) => dir.join(name),
+        _ => abs,
+    }
+}
+
+/// Refuse a run whose outputs would overwrite one another or any input (images, GT,
+/// calibration, checkpoint), before anything is read or computed.
+fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
+    let mut inputs: Vec<(String, PathBuf)> = Vec::new();
+    for s in (0..ds.len()).filter_map(|i| ds.sample_files(i)) {
+        inputs.push(("left image".into(), s.left));
+        inputs.push(("right image".into(), s.right));
+        inputs.extend(s.disparity.map(|p| ("ground truth".to_string(), p)));
+        inputs.extend(s.calibration.map(|p| ("calibration".to_string(), p)));
+    }
+    inputs.extend(a.model.checkpoint.clone().map(|p| ("--checkpoint".to_string(), p)));
+    let inputs: std::collections::HashMap<PathBuf, (String, PathBuf)> = inputs.into_iter().map(|(f, p)| (same_file_key(&p), (f, p))).collect();
+    let mut written: std::collections::HashMap<PathBuf, String> = std::collections::HashMap::new();
+    for (flag, p) in output_files(a, t, ds) {
+        let key = same_file_key(&p);
+        if let Some((what, input)) = inputs.get(&key) {
+            bail!("{flag} {}: would overwrite the {what} {}; write the outputs elsewhere", p.display(), input.display());
+        }
+        if let Some(other) = written.insert(key, flag.clone()) {
+            bail!("{other} and {flag} would both write {}; give them different files or folders", p.display());
+        }
+    }
+    Ok(())
 }
 
 /// Visualisations, metrics against GT, right view and depth of one predicted sample.
@@ -214,10 +280,26 @@ fn write_extras(a: &InferArgs, t: &Targets, s: &StereoSample, disp: &DisparityMa
     Ok(())
 }
 
+/// Everything about a pair that can be checked before the network runs: its ground truth and,
+/// for --depth, its calibration.
+fn check_sample(a: &InferArgs, t: &Targets, s: &StereoSample) -> Result<()> {
+    if let Some(g) = &s.disparity {
+        let what = a.gt.as_ref().map_or_else(|| format!("{}: ground truth", s.name), |p| format!("--gt {}", p.display()));
+        g.check_ground_truth(&what)?;
+    }
+    if t.depth.is_some() {
+        geometry(a, s)?;
+    }
+    Ok(())
+}
+
 fn run_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<()> {
     warn_if_unrectified(&s.name, &s.left, &s.right);
+    check_sample(a, t, s)?;
+    model::check_input(p, &a.model, &s.name, &s.left)?;
     let start = std::time::Instant::now();
-    let (disp, right) = model::predict(p, &s.left, &s.right, t.right.is_some()).with_context(|| format!("predicting {}", s.name))?;
+    let (w, h) = (s.left.width, s.left.height);
+    let (disp, right) = model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, t.right.is_some()))?;
     eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, start.elapsed().as_secs_f64());
     if let Some(out) = &t.disparity {
         write(&out.path(&s.name), &disp)?;
@@ -239,7 +321,9 @@ pub fn run(a: InferArgs) -> Result<()> {
         bail!("--depth needs --calib (a Middlebury calib.txt) or --focal and --baseline");
     }
     let targets = Targets::new(&a, single)?;
+    check_outputs(&a, &targets, ds.as_ref())?;
     let first = ds.get(0).with_context(|| format!("reading pair 1/{} ({})", ds.len(), ds.name()))?;
+    check_sample(&a, &targets, &first)?;
     let predictor = model::predictor(&a.model)?;
     run_sample(&a, &targets, &predictor, &first)?;
     for i in 1..ds.len() {

@@ -15,6 +15,7 @@ mod convert;
 mod depth;
 mod eval;
 mod infer;
+mod memory;
 mod model;
 mod pairs;
 mod rectify;
@@ -76,11 +77,18 @@ fn default_sigpipe() {
 fn main() -> ExitCode {
     #[cfg(unix)]
     default_sigpipe();
-    if std::env::var_os("RUST_BACKTRACE").is_none() {
-        std::panic::set_hook(Box::new(|info| {
+    let default_hook = std::panic::take_hook();
+    let backtrace = std::env::var_os("RUST_BACKTRACE").is_some();
+    std::panic::set_hook(Box::new(move |info| {
+        if model::guarded() {
+            return; // model::guard turns it into an error naming the input and its size
+        }
+        if backtrace {
+            default_hook(info);
+        } else {
             eprintln!("error: internal error in smf (a bug, not your input): {info}\n  set RUST_BACKTRACE=1 for a backtrace when reporting it");
-        }));
-    }
+        }
+    }));
     match run(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

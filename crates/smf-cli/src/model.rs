@@ -26,7 +26,17 @@ pub struct ModelArgs {
     /// cpu, cuda, cuda:N or auto (the first GPU when there is one).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// Memory budget in GiB: a pair whose estimated need is larger is refused before the network
+    /// runs; default: what the machine (and `ulimit -v`) leaves on CPU, no check on a GPU; 0 = no check.
+    #[arg(long)]
+    pub max_memory: Option<f64>,
 }
+
+/// The smallest image side (px) the network gives a meaningful disparity for: its coarsest
+/// level is 1/32 of the input, and the cost volume needs at least two cells of it across.
+pub const MIN_SIDE: usize = 64;
+/// The largest `--max-disp` accepted before any image is seen.
+pub const MAX_DISP_LIMIT: i64 = 1 << 14;
 
 /// What loading a checkpoint did: source keys renamed and dropped, tensors loaded.
 #[derive(Debug, Default)]
@@ -43,8 +53,8 @@ pub struct LoadSummary {
 pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     let mut cfg = StereoConfig::resolve(name).with_context(|| format!("--config {name}"))?;
     if let Some(d) = max_disp {
-        if d < 1 {
-            bail!("--max-disp {d}: must be a positive number of pixels");
+        if !(1..=MAX_DISP_LIMIT).contains(&d) {
+            bail!("--max-disp {d}: must be a number of pixels from 1 to {MAX_DISP_LIMIT} (and at most the image width)");
         }
         let m = StereoConfig::INPUT_MULTIPLE;
         let rounded = (d + m - 1) / m * m;
@@ -115,6 +125,56 @@ pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<
     let (renamed, dropped) = ck.apply(&rules_for(&ck))?;
     let report = ck.load_into(predictor.var_store(), LoadMode::Strict)?;
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
+}
+
+/// Check one pair before the network runs on it: the size is at least [`MIN_SIDE`], an explicit
+/// `--max-disp` is no larger than the image is wide (rounded up to the network's multiple of
+/// 32), and the estimated memory fits the budget (see [`crate::memory`]).
+pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
+    let (w, h) = (img.width, img.height);
+    if w < MIN_SIDE || h < MIN_SIDE {
+        bail!("{name}: the images are {w}x{h}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
+    }
+    let m = StereoConfig::INPUT_MULTIPLE;
+    let widest = (w as i64 + m - 1) / m * m;
+    if let Some(d) = args.max_disp.filter(|d| *d > widest) {
+        bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
+    }
+    let budget = crate::memory::budget(args.max_memory, p.device())?;
+    crate::memory::check(name, p.config(), w, h, budget)
+}
+
+thread_local! {
+    /// Set while [`guard`] runs: the panic hook stays silent, the panic becomes an error.
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// True while a [`guard`]ed call runs on this thread (the `smf` panic hook then prints nothing).
+pub fn guarded() -> bool {
+    GUARDED.with(std::cell::Cell::get)
+}
+
+/// Run `f`, turning a panic inside it (libtorch failing inside an infallible tensor op, above all
+/// an allocation failure) into an error naming `what` and its size.
+pub fn guard<T>(what: &str, width: usize, height: usize, f: impl FnOnce() -> smf_core::Result<T>) -> Result<T> {
+    GUARDED.with(|g| g.set(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(false));
+    match r {
+        Ok(r) => r.with_context(|| format!("predicting {what} ({width}x{height})")),
+        Err(payload) => {
+            let msg = payload
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| payload.downcast_ref::<&str>().copied())
+                .unwrap_or("unknown failure");
+            let first = msg.lines().next().unwrap_or(msg);
+            if msg.contains("alloc") || msg.contains("out of memory") || msg.contains("OutOfMemory") {
+                bail!("predicting {what} ({width}x{height}): out of memory ({first}); downscale or crop the images, or use a smaller --max-disp or network")
+            }
+            bail!("predicting {what} ({width}x{height}): libtorch failed: {first}")
+        }
+    }
 }
 
 /// `[3, H, W]` float tensor of an RGB image in 0..1.

@@ -92,7 +92,26 @@ pub fn folders(left: &Path, right: &Path) -> Result<Arc<dyn Dataset>> {
         }
         samples.push(SampleFiles { name: stem(&l), left: l, right: r, ..Default::default() });
     }
+    if samples.is_empty() {
+        bail!("--left {}: the folder holds no .png, .jpg or .jpeg image", left.display());
+    }
+    unique_names(&samples)?;
     Ok(Arc::new(FileDataset::new("folders", left, samples)?))
+}
+
+/// Output files are named after the pairs: two pairs with one name (`p.png` and `p.jpg`, or
+/// non-UTF-8 names that read the same) would overwrite each other's results.
+fn unique_names(samples: &[SampleFiles]) -> Result<()> {
+    let mut seen: std::collections::HashMap<&str, &Path> = std::collections::HashMap::new();
+    for s in samples {
+        if s.name.contains('\u{FFFD}') {
+            bail!("{}: the file name is not valid UTF-8, so its outputs cannot be named after it; rename the file", s.left.display());
+        }
+        if let Some(other) = seen.insert(&s.name, &s.left) {
+            bail!("{} and {} would both write outputs named {:?}; rename one", other.display(), s.left.display(), s.name);
+        }
+    }
+    Ok(())
 }
 
 /// Split a pattern with one `*` in its file name into (folder, prefix, suffix).
@@ -126,21 +145,27 @@ pub fn patterns(left: &str, right: &str) -> Result<Arc<dyn Dataset>> {
     if samples.is_empty() {
         bail!("--left {left:?}: no image matches the pattern");
     }
+    unique_names(&samples)?;
     Ok(Arc::new(FileDataset::new("pattern", &dir, samples)?))
 }
 
-/// Where `--left` / `--right` point: files, folders or patterns.
-pub fn from_paths(left: &str, right: &str, gt: Option<&Path>, calib: Option<&Path>) -> Result<(Arc<dyn Dataset>, bool)> {
-    let single_pair = !left.contains('*') && !Path::new(left).is_dir();
+/// Where `--left` / `--right` point: files, folders or patterns (a pattern must be UTF-8; a
+/// file or folder name need not be).
+pub fn from_paths(left: &Path, right: &Path, gt: Option<&Path>, calib: Option<&Path>) -> Result<(Arc<dyn Dataset>, bool)> {
+    let is_pattern = |p: &Path| p.as_os_str().as_encoded_bytes().contains(&b'*');
+    let single_pair = !is_pattern(left) && !left.is_dir();
     if !single_pair && (gt.is_some() || calib.is_some()) {
         bail!("--gt and --calib name one pair's files; for folders use --dataset with a benchmark layout");
     }
-    let ds = if left.contains('*') {
-        patterns(left, right)?
-    } else if Path::new(left).is_dir() {
-        folders(Path::new(left), Path::new(right))?
+    let utf8 = |flag: &str, p: &Path| -> Result<String> {
+        p.to_str().map(str::to_string).with_context(|| format!("{flag} {}: a pattern must be valid UTF-8", p.display()))
+    };
+    let ds = if is_pattern(left) {
+        patterns(&utf8("--left", left)?, &utf8("--right", right)?)?
+    } else if left.is_dir() {
+        folders(left, right)?
     } else {
-        single(Path::new(left), Path::new(right), gt, calib)?
+        single(left, right, gt, calib)?
     };
     Ok((ds, single_pair))
 }

@@ -51,6 +51,19 @@ fn launch(nproc: usize) -> Result<()> {
     Ok(())
 }
 
+/// End the process from the signal-handler thread without running exit handlers or static
+/// destructors: `std::process::exit` would tear libtorch down under the training thread still
+/// using it (a segfault, or "Invalid (backend, op) pair"). Checkpoints are written to a temp
+/// file and renamed, so whatever is on disk stays consistent; a leftover temp file is removed
+/// by the next run.
+fn exit_now(code: i32) -> ! {
+    extern "C" {
+        fn _exit(status: i32) -> !;
+    }
+    // SAFETY: `_exit` only ends the process; it touches no Rust or C++ state.
+    unsafe { _exit(code) }
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.print_defaults {
         print!("{}", TrainConfig::default_toml());
@@ -68,14 +81,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
+    // Ctrl-C, SIGTERM (schedulers, `timeout`) and SIGHUP (a closed terminal) all stop after
+    // the current step with a checkpoint; a second one ends the process at once
     ctrlc::set_handler(move || {
         if flag.swap(true, Ordering::SeqCst) {
-            eprintln!("second interrupt: exiting without a checkpoint");
-            std::process::exit(130);
+            eprintln!("second interrupt: exiting now without a new checkpoint (the last one written is intact; continue with --resume)");
+            exit_now(130);
         }
-        eprintln!("interrupt: finishing the current step and writing a checkpoint (Ctrl-C again to abort)");
+        eprintln!("interrupt: finishing the current step and writing a checkpoint (interrupt again to stop at once)");
     })
-    .context("installing the Ctrl-C handler")?;
+    .context("installing the Ctrl-C / SIGTERM / SIGHUP handler")?;
     let out = cfg.out_dir.clone();
     let opts = RunOptions { resume: args.resume, quiet: args.quiet, max_steps_this_run: None };
     let reports = Trainer::new(cfg, opts, stop.clone())?.run()?;

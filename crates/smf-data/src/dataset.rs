@@ -19,6 +19,11 @@ pub trait Dataset: Send + Sync {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// The files of sample `index` without reading them, where the dataset is made of files
+    /// (for checks before a run: output names that collide, outputs that would overwrite inputs).
+    fn sample_files(&self, _index: usize) -> Option<SampleFiles> {
+        None
+    }
 }
 
 /// How a non-occlusion mask is stored.
@@ -94,6 +99,15 @@ impl SampleFiles {
             material: self.material.as_deref().map(read_u8_map).transpose()?,
             calibration: self.calibration.as_deref().map(Calibration::read).transpose()?,
         };
+        if let (Some(d), Some(path)) = (&sample.disparity, &self.disparity) {
+            let (w, h) = (sample.left.width, sample.left.height);
+            if (d.width, d.height) != (w, h) {
+                return Err(Error::invalid(
+                    path.display().to_string(),
+                    format!("ground truth is {}x{} but the left image {} is {w}x{h}", d.width, d.height, self.left.display()),
+                ));
+            }
+        }
         sample.check_sizes().map_err(|e| Error::invalid(self.left.display().to_string(), e.to_string()))?;
         Ok(sample)
     }
@@ -144,6 +158,10 @@ impl Dataset for FileDataset {
     fn name(&self) -> &str {
         &self.name
     }
+
+    fn sample_files(&self, index: usize) -> Option<SampleFiles> {
+        self.samples.get(index).cloned()
+    }
 }
 
 /// Samples of several datasets in sequence (e.g. KITTI 2012 + 2015 for fine-tuning).
@@ -173,6 +191,16 @@ impl Dataset for ConcatDataset {
             index -= p.len();
         }
         Err(Error::invalid(&self.name, format!("index out of range (len {})", self.len())))
+    }
+
+    fn sample_files(&self, mut index: usize) -> Option<SampleFiles> {
+        for p in &self.parts {
+            if index < p.len() {
+                return p.sample_files(index);
+            }
+            index -= p.len();
+        }
+        None
     }
 
     fn name(&self) -> &str {

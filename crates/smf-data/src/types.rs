@@ -149,6 +149,28 @@ impl DisparityMap {
         Self { width, height, data, valid }
     }
 
+    /// Check a ground-truth map before it is scored against: at least one valid pixel, no valid
+    /// pixel negative or wider than the image (a disparity cannot exceed the width). Returns the
+    /// number of valid pixels; the error names `what` (the GT file or sample) and the counts.
+    pub fn check_ground_truth(&self, what: &str) -> Result<usize> {
+        let values: Vec<f32> = self.data.iter().zip(&self.valid).filter(|(d, v)| **v && d.is_finite()).map(|(d, _)| *d).collect();
+        let total = self.width * self.height;
+        if values.is_empty() {
+            return Err(Error::invalid(what, format!("ground truth has no valid pixel (of {total}: all NaN, Inf or marked invalid)")));
+        }
+        let negative = values.iter().filter(|d| **d < 0.0).count();
+        if negative > 0 {
+            return Err(Error::invalid(what, format!("ground truth has {negative} negative disparities (of {} valid pixels); disparity is positive with the left image as reference", values.len())));
+        }
+        let limit = self.width as f32;
+        let absurd = values.iter().filter(|d| **d > limit).count();
+        if absurd > 0 {
+            let max = values.iter().copied().fold(0.0f32, f32::max);
+            return Err(Error::invalid(what, format!("ground truth has {absurd} disparities larger than the {} px image width (max {max}); is it depth, or scaled?", self.width)));
+        }
+        Ok(values.len())
+    }
+
     /// The window `c` of this map.
     pub fn crop(&self, c: Crop) -> Result<Self> {
         check_crop("disparity", self.width, self.height, c)?;

@@ -157,6 +157,24 @@ fn parse_value(text: &str, origin: &Path) -> Result<toml::Value> {
         .map_err(|e| Error::Config { path: origin.to_path_buf(), message: e.to_string().trim_end().to_string() })
 }
 
+/// The most libtorch threads a config may ask for (more is refused as absurd).
+pub const MAX_THREADS: usize = 1024;
+/// The most loader worker threads a stage may ask for.
+pub const MAX_WORKERS: usize = 256;
+
+/// The libtorch thread count to use for `requested` (0 = libtorch's default) on a machine with
+/// `cores` cores: capped at the core count (more threads than cores only slow libtorch down),
+/// with the warning to print when capped.
+pub fn capped_threads(requested: usize, cores: usize) -> (usize, Option<String>) {
+    let cores = cores.max(1);
+    if requested > cores {
+        let warning = format!("warning: threads = {requested} is more than the {cores} cores of this machine; using {cores}");
+        (cores, Some(warning))
+    } else {
+        (requested, None)
+    }
+}
+
 impl TrainConfig {
     /// The embedded defaults as TOML text.
     pub fn default_toml() -> &'static str {
@@ -189,6 +207,14 @@ impl TrainConfig {
             }
             if s.batch_size == 0 || s.steps == 0 {
                 return Err(format!("{name}: steps and batch_size must be at least 1"));
+            }
+        }
+        if self.threads > MAX_THREADS {
+            return Err(format!("threads = {}: more than {MAX_THREADS} libtorch threads is never useful (0 = libtorch's default, else at most the core count)", self.threads));
+        }
+        for (name, stage) in [("pretrain", &self.pretrain), ("finetune", &self.finetune)] {
+            if let Some(s) = stage.as_ref().filter(|s| s.workers > MAX_WORKERS) {
+                return Err(format!("{name}.workers = {}: at most {MAX_WORKERS} loader threads", s.workers));
             }
         }
         if self.group_lr_mult.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
@@ -251,5 +277,20 @@ mod tests {
         std::fs::write(&p, "[pretrain]\ncrop = [100, 256]\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("multiples of 32") && err.contains("bad.toml"), "{err}");
+        std::fs::write(&p, "threads = 100000\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("threads = 100000") && err.contains("bad.toml"), "{err}");
+        std::fs::write(&p, "[pretrain]\nworkers = 100000\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("pretrain.workers") && err.contains("bad.toml"), "{err}");
+    }
+
+    #[test]
+    fn threads_are_capped_at_the_core_count() {
+        assert_eq!(capped_threads(0, 2), (0, None));
+        assert_eq!(capped_threads(2, 2), (2, None));
+        let (n, warning) = capped_threads(64, 2);
+        assert_eq!(n, 2);
+        assert!(warning.unwrap().contains("threads = 64"));
     }
 }

@@ -96,8 +96,13 @@ impl Trainer {
             (Some(d), Device::Cuda(_)) => Device::Cuda(d.local_rank()),
             (_, dev) => dev,
         };
-        if cfg.threads > 0 {
-            tch::set_num_threads(cfg.threads as i32);
+        let cores = std::thread::available_parallelism().map_or(1, usize::from);
+        let (threads, warning) = crate::config::capped_threads(cfg.threads, cores);
+        if let Some(w) = warning {
+            eprintln!("{w}");
+        }
+        if threads > 0 {
+            tch::set_num_threads(threads as i32);
         }
         tch::manual_seed(cfg.seed as i64);
         let mut model_cfg = StereoConfig::resolve(&cfg.model)?;
@@ -261,7 +266,8 @@ impl Trainer {
         let bar = self.progress(stage, cfg.steps, state.step);
         let start = Position { epoch: state.epoch, batch: state.batch_in_epoch as usize };
         let mut stream = loader.stream(start);
-        let mut ran = 0u64;
+        let (mut ran, mut applied) = (0u64, 0u64);
+        let first_steps = (cfg.steps - state.step.min(cfg.steps)).min(u64::from(MAX_SKIPPED_IN_A_ROW)).max(1);
         let timer = std::time::Instant::now();
         while state.step < cfg.steps {
             if self.should_stop(ran)? {
@@ -276,6 +282,15 @@ impl Trainer {
             record.insert("data_s".into(), (t_step - t_wait).as_secs_f64());
             record.insert("step_s".into(), t_step.elapsed().as_secs_f64());
             state.skipped_in_a_row = if record.contains_key("skipped") { state.skipped_in_a_row + 1 } else { 0 };
+            applied += u64::from(!record.contains_key("skipped"));
+            // every step of this run skipped so far: a run that cannot start (lr far too large, a
+            // non-finite init) fails at once, even when the stage is shorter than the limit below
+            if applied == 0 && ran + 1 >= first_steps {
+                return Err(Error::invalid(
+                    format!("{} step {}", stage.name(), state.step),
+                    format!("the first {} step(s) of this run all had a non-finite loss or gradient and were skipped; stopping (lower the learning rate, check `init` and the data)", ran + 1),
+                ));
+            }
             if state.skipped_in_a_row >= MAX_SKIPPED_IN_A_ROW {
                 return Err(Error::invalid(
                     format!("{} step {}", stage.name(), state.step),
@@ -401,6 +416,20 @@ impl Trainer {
             let mut tensors = self.net.state();
             tensors.extend(opt.state().into_iter().map(|(k, t)| (format!("optim.{k}"), t)));
             tensors.extend(queue.tensors("queue."));
+            // never publish a checkpoint that cannot be resumed from or inferred with
+            let bad = smf_core::checkpoint::non_finite_keys(tensors.iter().map(|(k, t)| (k.as_str(), t)))?;
+            if !bad.is_empty() {
+                let shown: Vec<&str> = bad.iter().take(5).map(String::as_str).collect();
+                return Err(Error::invalid(
+                    format!("{} step {}", state.stage, state.step),
+                    format!(
+                        "not writing a checkpoint: {} tensor(s) hold NaN or Inf ({}{}); the run diverged (lower the learning rate)",
+                        bad.len(),
+                        shown.join(", "),
+                        if bad.len() > shown.len() { ", ..." } else { "" }
+                    ),
+                ));
+            }
             self.ckpts.save(state, &tensors, is_best)?;
         }
         self.barrier()?;
@@ -469,6 +498,7 @@ fn poison(grads: &[Tensor]) {
 /// checkpoint (`model.*` keys) or a plain safetensors of the network's variables.
 pub fn load_weights(net: &TrainNet, path: &std::path::Path) -> Result<()> {
     let ck = smf_core::Checkpoint::open(path)?;
+    ck.check_finite()?;
     let prefixed = ck.keys().any(|k| k.starts_with("model."));
     let get = |k: &str| {
         let key = if prefixed { k.to_string() } else { k.trim_start_matches("model.").to_string() };

@@ -174,6 +174,22 @@ impl Checkpoint {
         if mode == LoadMode::Strict && !report.is_clean() {
             return Err(Error::CheckpointMismatch { path: self.path.clone(), report });
         }
+        // `copy_` would silently turn integer or boolean tensors into floats: refuse them, and
+        // non-finite weights (they make every prediction NaN or Inf), naming each key
+        let mut bad = Vec::new();
+        for (name, var) in &vars {
+            let Some(src) = self.tensors.get(name).filter(|s| s.size() == var.size()) else { continue };
+            if is_float(var.kind()) && !is_float(src.kind()) {
+                bad.push(format!("{name}: dtype {:?} (a {:?} weight needs a floating-point tensor)", src.kind(), var.kind()));
+            } else if is_float(src.kind()) && !all_finite(src)? {
+                bad.push(format!("{name}: holds NaN or Inf"));
+            }
+        }
+        if !bad.is_empty() {
+            let shown = bad.iter().take(10).cloned().collect::<Vec<_>>().join("\n  ");
+            let more = if bad.len() > 10 { format!("\n  ... and {} more", bad.len() - 10) } else { String::new() };
+            return Err(Error::checkpoint(&self.path, format!("{} tensor(s) cannot be loaded:\n  {shown}{more}", bad.len())));
+        }
         tch::no_grad(|| -> Result<()> {
             for (var, src) in &pending {
                 let mut var = (*var).shallow_clone();
@@ -183,6 +199,17 @@ impl Checkpoint {
         })?;
         report.loaded = pending.len();
         Ok(report)
+    }
+
+    /// Refuse a checkpoint any of whose floating-point tensors holds NaN or Inf (naming them).
+    pub fn check_finite(&self) -> Result<()> {
+        let bad = non_finite_keys(self.tensors.iter().map(|(k, t)| (k.as_str(), t)))?;
+        if bad.is_empty() {
+            return Ok(());
+        }
+        let shown: Vec<&str> = bad.iter().take(10).map(String::as_str).collect();
+        let more = if bad.len() > shown.len() { ", ..." } else { "" };
+        Err(Error::checkpoint(&self.path, format!("{} tensor(s) hold NaN or Inf: {}{more}", bad.len(), shown.join(", "))))
     }
 
     /// Write all tensors to `.safetensors`, atomically (temp file, fsync, rename).
@@ -198,6 +225,30 @@ pub fn save_safetensors<'a>(tensors: impl IntoIterator<Item = (&'a str, &'a Tens
     crate::fs::atomic_write_with(path, |tmp| {
         Tensor::write_safetensors(&list, tmp).map_err(|e| Error::checkpoint(path, format!("cannot write: {e}")))
     })
+}
+
+/// True for the floating-point dtypes.
+pub fn is_float(kind: tch::Kind) -> bool {
+    use tch::Kind::*;
+    matches!(kind, Half | Float | Double | BFloat16 | Float8e5m2 | Float8e4m3fn | Float8e5m2fnuz | Float8e4m3fnuz)
+}
+
+fn all_finite(t: &Tensor) -> Result<bool> {
+    if t.numel() == 0 {
+        return Ok(true);
+    }
+    Ok(t.f_isfinite()?.f_all()?.f_int64_value(&[])? == 1)
+}
+
+/// The keys of the floating-point tensors among `tensors` that hold NaN or Inf.
+pub fn non_finite_keys<'a>(tensors: impl IntoIterator<Item = (&'a str, &'a Tensor)>) -> Result<Vec<String>> {
+    let mut bad = Vec::new();
+    for (k, t) in tensors {
+        if is_float(t.kind()) && !all_finite(t)? {
+            bad.push(k.to_string());
+        }
+    }
+    Ok(bad)
 }
 
 /// Pick the state dict out of the unpickled object.
@@ -217,11 +268,40 @@ fn state_dict(root: Value, key: Option<&str>) -> std::result::Result<Vec<(String
         if let Some(i) = entries.iter().position(|(k, v)| k.as_str() == Some(want) && matches!(v, Value::Dict(_))) {
             let (_, Value::Dict(inner)) = entries.swap_remove(i) else { unreachable!() };
             if inner.iter().any(|(_, v)| matches!(v, Value::Tensor(_))) {
-                return tensor_entries(inner.into_iter().filter(|(_, v)| matches!(v, Value::Tensor(_))).collect());
+                // a non-tensor entry would otherwise be reported as "missing" at load time
+                let odd: Vec<String> = inner
+                    .iter()
+                    .filter(|(_, v)| !matches!(v, Value::Tensor(_)))
+                    .map(|(k, v)| format!("{}: {}", k.as_str().unwrap_or("<non-string key>"), kind_name(v)))
+                    .collect();
+                if !odd.is_empty() {
+                    let shown = odd.iter().take(8).cloned().collect::<Vec<_>>().join(", ");
+                    return Err(format!("the state dict under {want:?} has {} entries that are not tensors ({shown})", odd.len()));
+                }
+                return tensor_entries(inner);
             }
         }
     }
     Err(format!("no state dict found (top-level keys: {}); pass the key that holds it", keys.join(", ")))
+}
+
+/// What a non-tensor pickle value is, for messages.
+fn kind_name(v: &Value) -> String {
+    match v {
+        Value::None => "None".into(),
+        Value::Bool(_) => "a bool".into(),
+        Value::Int(_) => "an int".into(),
+        Value::Float(_) => "a float".into(),
+        Value::Str(_) => "a str".into(),
+        Value::Bytes(_) => "bytes".into(),
+        Value::Tuple(_) => "a tuple".into(),
+        Value::List(_) => "a list".into(),
+        Value::Dict(_) => "a dict".into(),
+        Value::Global(m, n) => format!("{m}.{n}"),
+        Value::Storage(..) => "a storage".into(),
+        Value::Tensor(_) => "a tensor".into(),
+        Value::Object(o) => format!("an object built by {o}"),
+    }
 }
 
 fn tensor_entries(entries: Vec<(Value, Value)>) -> std::result::Result<Vec<(String, Tensor)>, String> {
@@ -229,7 +309,8 @@ fn tensor_entries(entries: Vec<(Value, Value)>) -> std::result::Result<Vec<(Stri
         .into_iter()
         .map(|(k, v)| match (k, v) {
             (Value::Str(k), Value::Tensor(t)) => Ok((k, t)),
-            (k, _) => Err(format!("state dict entry {k:?} is not a named tensor")),
+            (Value::Str(k), v) => Err(format!("state dict entry {k:?} holds {}, not a tensor", kind_name(&v))),
+            (k, _) => Err(format!("state dict key {} is not a string", kind_name(&k))),
         })
         .collect()
 }

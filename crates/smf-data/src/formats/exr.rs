@@ -39,7 +39,8 @@ pub fn write_exr(path: impl AsRef<Path>, disp: &DisparityMap) -> Result<()> {
     let channel = AnyChannel::new("Y", FlatSamples::F32(with_inf_holes(disp)));
     let channels = AnyChannels::sort(SmallVec::from_vec(vec![channel]));
     let image = exr::prelude::Image::from_channels((disp.width, disp.height), channels);
-    smf_core::fs::atomic_write_with(path, |tmp| {
-        image.write().to_file(tmp).map_err(|e| bad(path, format!("cannot write EXR: {e}")))
-    })
+    // encode in memory, then the crash-safe write (flushed, fsynced, every error checked)
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    image.write().to_buffered(&mut bytes).map_err(|e| bad(path, format!("cannot encode EXR: {e}")))?;
+    smf_core::fs::atomic_write(path, bytes.get_ref())
 }

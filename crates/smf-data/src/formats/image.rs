@@ -11,10 +11,25 @@ fn bad(path: &Path, message: impl std::fmt::Display) -> Error {
     Error::invalid(path.display().to_string(), message.to_string())
 }
 
+/// True when a JPEG's last start-of-scan marker is followed by the end-of-image marker: a file
+/// cut short (a partial download or copy) has no end marker after its last scan, and the
+/// decoder would otherwise fill the missing rows with grey without an error. Inside
+/// entropy-coded data an `FF` byte is always followed by `00` or a restart marker, so `FF D9`
+/// there can only be the real end.
+pub(crate) fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let Some(sos) = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]) else { return false };
+    bytes[sos..].windows(2).any(|w| w == [0xFF, 0xD9])
+}
+
 fn decode(path: &Path) -> Result<DynamicImage> {
-    let reader = ImageReader::open(path).map_err(|e| Error::io(path, e))?;
-    let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
-    reader.decode().map_err(|e| bad(path, format!("cannot decode image: {e}")))
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let reader = ImageReader::new(std::io::Cursor::new(&bytes)).with_guessed_format().map_err(|e| Error::io(path, e))?;
+    let format = reader.format();
+    let img = reader.decode().map_err(|e| bad(path, format!("cannot decode image: {e}")))?;
+    if format == Some(ImageFormat::Jpeg) && !jpeg_is_complete(&bytes) {
+        return Err(bad(path, "truncated JPEG: no end-of-image marker after the last scan (the file is cut short)"));
+    }
+    Ok(img)
 }
 
 /// Read a PNG or JPEG as RGB in 0..1; grayscale is expanded to 3 channels, alpha dropped.
@@ -56,10 +71,12 @@ fn quantize(v: f32, max: f32) -> f32 {
     (v.clamp(0.0, 1.0) * max).round()
 }
 
+/// Encode in memory (so an encoder error surfaces, not a buffered writer's dropped one), then
+/// write through the crash-safe path (flush, fsync, checked, atomic rename).
 fn save(path: &Path, img: DynamicImage) -> Result<()> {
-    smf_core::fs::atomic_write_with(path, |tmp| {
-        img.save_with_format(tmp, ImageFormat::Png).map_err(|e| bad(path, format!("cannot write PNG: {e}")))
-    })
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, ImageFormat::Png).map_err(|e| bad(path, format!("cannot encode PNG: {e}")))?;
+    smf_core::fs::atomic_write(path, bytes.get_ref())
 }
 
 fn to_dynamic(path: &Path, img: &Image, sixteen: bool) -> Result<DynamicImage> {
