@@ -1,14 +1,15 @@
 //! How much memory one forward pass needs at a given image size, and how much this process may
 //! still use, so that `smf infer` / `smf eval` refuse an image that cannot fit with a message
 //! naming the image and its size, before the network starts (instead of an allocation failure
-//! deep inside libtorch).
+//! deep inside libtorch; one that happens all the same becomes an error through
+//! [`crate::model::guard`]).
 //!
 //! The estimate counts the terms that grow with the image: the backbone's global-attention
 //! matrices (quadratic in the number of patch tokens; SAM's decomposed relative-position bias
 //! materialises them), the cost volumes and 3-D aggregation at 1/4 resolution (linear in the
 //! pixels and the disparity range), and the 2-D feature pyramids. Its constants were fitted to
-//! the peak resident memory of the `tiny` network on CPU at 320×192, 640×384 and 960×576 and
-//! round up; it is an estimate, not a bound.
+//! the peak resident memory of the `tiny` network on CPU (320×192 to 1400×1400); it is within
+//! 0.7–2.5× of what was measured there: an estimate, not a bound.
 
 use anyhow::{bail, Result};
 use smf_stereo::StereoConfig;
@@ -31,8 +32,8 @@ pub fn estimate_bytes(cfg: &StereoConfig, width: usize, height: usize) -> f64 {
         None => (0.0, 0.0, 16.0, 0.0),
     };
     let tokens = pixels / (patch * patch);
-    // two views; scores, bias and softmax output alive together: ~10 float copies per entry
-    let attention = global * heads * tokens * tokens * 4.0 * 10.0;
+    // both views; scores, bias and softmax output alive together: ~6 float copies per entry
+    let attention = global * heads * tokens * tokens * 4.0 * 6.0;
     let backbone = 2.0 * tokens * dim * 4.0 * 12.0;
     let c = &cfg.cost;
     let volume_channels = (c.num_groups + 2 * cfg.features.concat_channels + 4 * c.channels) as f64;
@@ -101,10 +102,11 @@ mod tests {
     #[test]
     fn the_estimate_grows_with_the_image_and_fits_the_measured_peaks() {
         let cfg = StereoConfig::preset("tiny").unwrap();
-        // measured peak RSS minus the ~0.75 GiB of an idle process: 0.03, 0.23, 0.96 GiB
-        let est: Vec<f64> = [(320, 192), (640, 384), (960, 576)].iter().map(|&(w, h)| estimate_bytes(&cfg, w, h) / GIB).collect();
-        for (e, measured) in est.iter().zip([0.03, 0.23, 0.96]) {
-            assert!(*e >= measured * 0.8 && *e <= measured * 3.0 + 0.1, "estimate {e:.3} GiB vs measured {measured} GiB");
+        // peak RSS of `smf infer` (tiny, CPU, 1 thread) less the 0.69 GiB of the loaded process
+        let measured = [((320, 192), 0.027), ((640, 384), 0.218), ((960, 576), 0.898), ((1000, 1000), 0.787), ((1400, 1400), 3.46)];
+        for ((w, h), m) in measured {
+            let e = estimate_bytes(&cfg, w, h) / GIB;
+            assert!(e >= m * 0.6 && e <= m * 2.7, "{w}x{h}: estimate {e:.3} GiB vs measured {m} GiB");
         }
         assert!(estimate_bytes(&cfg, 9000, 9000) > 1000.0 * GIB, "a 9000x9000 pair cannot fit in memory");
         let err = check("big.png", &cfg, 9000, 9000, Some(12.0 * GIB)).unwrap_err().to_string();

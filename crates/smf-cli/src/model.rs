@@ -168,13 +168,21 @@ pub fn guard<T>(what: &str, width: usize, height: usize, f: impl FnOnce() -> smf
                 .map(String::as_str)
                 .or_else(|| payload.downcast_ref::<&str>().copied())
                 .unwrap_or("unknown failure");
-            let first = msg.lines().next().unwrap_or(msg);
+            let first = torch_message(msg);
             if msg.contains("alloc") || msg.contains("out of memory") || msg.contains("OutOfMemory") {
                 bail!("predicting {what} ({width}x{height}): out of memory ({first}); downscale or crop the images, or use a smaller --max-disp or network")
             }
             bail!("predicting {what} ({width}x{height}): libtorch failed: {first}")
         }
     }
+}
+
+/// The first line of libtorch's message inside a panic text (without `unwrap()`'s wrapper
+/// and the C++ stack trace).
+fn torch_message(msg: &str) -> &str {
+    let m = msg.find("Torch(\"").map_or(msg, |i| &msg[i + 7..]);
+    let end = [m.find("\\n"), m.find('\n')].into_iter().flatten().min().unwrap_or(m.len());
+    m[..end].trim_end_matches("\")")
 }
 
 /// `[3, H, W]` float tensor of an RGB image in 0..1.

@@ -48,29 +48,34 @@ pub fn draw(path: impl AsRef<Path>, title: &str, series: &[Series], log_y: bool)
         return Err(err("no points to draw".into()));
     }
     let pad = ((y1 - y0) * 0.05).max(1e-6);
-    let root = BitMapBackend::new(path, (900, 540)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 - pad)..(y1 + pad))
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc("step")
-        .y_desc(if log_y { "log10(value)" } else { "value" })
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
-    for (i, (name, p)) in series.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
-        let line = p.iter().map(|&(x, y)| (x, if log_y { y.max(1e-12).log10() } else { y }));
+    const SIZE: (u32, u32) = (900, 540);
+    // draw into memory; the PNG goes through the crash-safe writer (plotters' own file output
+    // drops the encoder's write errors)
+    let mut rgb = vec![0u8; SIZE.0 as usize * SIZE.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(64)
+            .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 - pad)..(y1 + pad))
+            .map_err(|e| err(e.to_string()))?;
         chart
-            .draw_series(LineSeries::new(line, color.stroke_width(2)))
-            .map_err(|e| err(e.to_string()))?
-            .label(name.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc(if log_y { "log10(value)" } else { "value" })
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (i, (name, p)) in series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let line = p.iter().map(|&(x, y)| (x, if log_y { y.max(1e-12).log10() } else { y }));
+            chart
+                .draw_series(LineSeries::new(line, color.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
     }
     chart
         .configure_series_labels()
@@ -78,7 +83,10 @@ pub fn draw(path: impl AsRef<Path>, title: &str, series: &[Series], log_y: bool)
         .border_style(BLACK)
         .draw()
         .map_err(|e| err(e.to_string()))?;
-    root.present().map_err(|e| err(e.to_string()))
+    root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let img = smf_data::Image { width: SIZE.0 as usize, height: SIZE.1 as usize, channels: 3, data: rgb.iter().map(|v| f32::from(*v) / 255.0).collect() };
+    smf_data::formats::write_png8(path, &img)
 }
 
 #[cfg(test)]
