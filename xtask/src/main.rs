@@ -22,6 +22,8 @@ tasks:
            Motorcycle, evaluate after each stage (args go to `smf train`, e.g. --config F --resume)
   parity   compare the foundation-model encoders with their PyTorch references [sam] [dinov2] [imgfocus] [names]
   bench    ours vs PyTorch side by side, `bench <name> smf_ms= torch_ms= ratio=` lines (args: smf-bench --help)
+  fuzz     mutation-fuzz every file reader, `fuzz <target> seconds= execs= crashes=` lines
+           (args: --seconds N per target [default 10], --target NAME, --seed S)
 ";
 
 fn main() -> Result<()> {
@@ -36,6 +38,7 @@ fn main() -> Result<()> {
         "train" => train(&rest),
         "parity" => parity::parity(&rest),
         "bench" => bench::bench(&rest),
+        "fuzz" => fuzz(&rest),
         "" | "help" | "--help" | "-h" => {
             print!("{HELP}");
             Ok(())
@@ -92,6 +95,18 @@ fn train(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
     run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train"]).args(extra))
+}
+
+fn fuzz(extra: &[String]) -> Result<()> {
+    setup::ensure()?;
+    // a PyTorch zip checkpoint to start the pickle reader's corpus from
+    let seeds = root().join("target/fuzz-seeds");
+    std::fs::create_dir_all(&seeds).with_context(|| format!("creating {}", seeds.display()))?;
+    let script = "import sys, torch, collections\n\
+sd = collections.OrderedDict(w=torch.arange(6.).view(2, 3), b=torch.zeros(3, dtype=torch.int64))\n\
+torch.save({'epoch': 1, 'state_dict': sd}, sys.argv[1])\n";
+    run(Command::new(setup::venv_python()).args(["-c", script]).arg(seeds.join("seed.pth")))?;
+    run(cargo().args(["run", "--quiet", "--release", "-p", "smf-fuzz", "--"]).args(extra))
 }
 
 fn doctor() -> Result<()> {

@@ -1,0 +1,208 @@
+//! `smf-fuzz [--seconds N] [--target NAME] [--seed S]`: mutation fuzzing of every file reader of
+//! smf — PNG16 (KITTI), JPEG / PNG images, PFM, EXR, NPY, safetensors, PyTorch zip pickles,
+//! calib.txt, training and network TOML configs. Each target starts from valid files written by
+//! our own writers and mutates them (bit flips, interesting bytes, truncation, chunk copies and
+//! insertions, driven by a seeded ChaCha RNG); every reader must return `Ok` or `Err`, never
+//! panic. A panicking input is saved under `fuzz-crashes/` and the run exits 1. Prints one
+//! `fuzz <target> seconds=… execs=… crashes=…` line per target.
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use smf_data::formats;
+use smf_data::{DisparityMap, Image};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// One reader under test: its name, the file extension it reads, and its seed inputs.
+struct Target {
+    name: &'static str,
+    ext: &'static str,
+    seeds: Vec<Vec<u8>>,
+    read: fn(&Path) -> bool,
+}
+
+fn disparity(w: usize, h: usize) -> DisparityMap {
+    let mut d = DisparityMap::from_values(w, h, (0..w * h).map(|i| (i % 17) as f32 * 1.5).collect());
+    d.valid[3] = false;
+    d
+}
+
+fn written(dir: &Path, name: &str, write: impl FnOnce(&Path) -> smf_core::Result<()>) -> Result<Vec<u8>> {
+    let p = dir.join(name);
+    write(&p).with_context(|| format!("writing the seed {name}"))?;
+    std::fs::read(&p).with_context(|| format!("reading the seed {name}"))
+}
+
+fn targets(dir: &Path) -> Result<Vec<Target>> {
+    let img = Image { width: 9, height: 7, channels: 3, data: (0..9 * 7 * 3).map(|i| (i % 11) as f32 / 10.0).collect() };
+    let mut jpeg = std::io::Cursor::new(Vec::new());
+    let rgb = image::RgbImage::from_fn(16, 16, |x, y| image::Rgb([(x * 16) as u8, (y * 16) as u8, 128]));
+    image::DynamicImage::ImageRgb8(rgb).write_to(&mut jpeg, image::ImageFormat::Jpeg).context("encoding the JPEG seed")?;
+    let st = {
+        let p = dir.join("seed.safetensors");
+        let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0]).view([2, 2]);
+        let b = tch::Tensor::from_slice(&[7i64]);
+        smf_core::checkpoint::save_safetensors([("a.weight", &t), ("n", &b)], &p)?;
+        std::fs::read(&p)?
+    };
+    let calib = b"cam0=[994.978 0 311.193; 0 994.978 254.877; 0 0 1]\ncam1=[994.978 0 342.279; 0 994.978 254.877; 0 0 1]\n\
+doffs=31.086\nbaseline=193.001\nwidth=741\nheight=500\nndisp=68\nvmin=7\nvmax=60\n"
+        .to_vec();
+    let train_toml = b"seed = 3\nthreads = 1\n[pretrain]\nsteps = 2\ncrop = [64, 128]\n[finetune]\nenabled = false\n[optim]\nweight_decay = 0.1\n".to_vec();
+    let net_toml = std::fs::read(smf_core::workspace_root().join("configs/tiny.toml")).unwrap_or_else(|_| b"name = \"x\"\n".to_vec());
+    let mut pth = vec![];
+    let pth_path = smf_core::workspace_root().join("target/fuzz-seeds/seed.pth");
+    if pth_path.is_file() {
+        pth.push(std::fs::read(&pth_path)?);
+    }
+    Ok(vec![
+        Target { name: "png16", ext: "png", seeds: vec![written(dir, "k.png", |p| formats::write_kitti_disparity(p, &disparity(9, 7)))?], read: |p| formats::read_disparity(p).is_ok() },
+        Target {
+            name: "image",
+            ext: "png",
+            seeds: vec![written(dir, "i.png", |p| formats::write_png8(p, &img))?, written(dir, "i16.png", |p| formats::write_png16(p, &img))?],
+            read: |p| formats::read_image(p).is_ok() | formats::read_u8_map(p).is_ok(),
+        },
+        Target { name: "jpeg", ext: "jpg", seeds: vec![jpeg.into_inner()], read: |p| formats::read_image(p).is_ok() },
+        Target { name: "pfm", ext: "pfm", seeds: vec![written(dir, "d.pfm", |p| formats::write_pfm_disparity(p, &disparity(9, 7)))?], read: |p| formats::read_disparity(p).is_ok() },
+        Target { name: "exr", ext: "exr", seeds: vec![written(dir, "d.exr", |p| formats::write_exr(p, &disparity(9, 7)))?], read: |p| formats::read_disparity(p).is_ok() },
+        Target { name: "npy", ext: "npy", seeds: vec![written(dir, "d.npy", |p| formats::write_npy(p, &disparity(9, 7)))?], read: |p| formats::read_disparity(p).is_ok() },
+        Target { name: "safetensors", ext: "safetensors", seeds: vec![st], read: |p| smf_core::Checkpoint::open(p).is_ok() },
+        Target { name: "pickle", ext: "pth", seeds: pth, read: |p| smf_core::Checkpoint::open(p).is_ok() },
+        Target { name: "calib", ext: "txt", seeds: vec![calib], read: |p| smf_data::Calibration::read(p).is_ok() },
+        Target { name: "train_toml", ext: "toml", seeds: vec![train_toml], read: |p| smf_train::TrainConfig::load(Some(p)).is_ok() },
+        Target { name: "stereo_toml", ext: "toml", seeds: vec![net_toml], read: |p| smf_stereo::StereoConfig::resolve(p.to_str().unwrap_or("")).is_ok() },
+    ])
+}
+
+const INTERESTING: [u8; 10] = [0x00, 0x01, 0x7f, 0x80, 0xff, b'-', b'9', b'\n', b'[', b'='];
+
+/// One mutation of `input` (1 to 8 edits).
+fn mutate(rng: &mut ChaCha8Rng, input: &[u8]) -> Vec<u8> {
+    let mut b = input.to_vec();
+    for _ in 0..rng.gen_range(1..=8) {
+        let len = b.len().max(1);
+        match rng.gen_range(0..7) {
+            0 if !b.is_empty() => {
+                let i = rng.gen_range(0..b.len());
+                b[i] ^= 1 << rng.gen_range(0..8);
+            }
+            1 if !b.is_empty() => {
+                let i = rng.gen_range(0..b.len());
+                b[i] = INTERESTING[rng.gen_range(0..INTERESTING.len())];
+            }
+            2 => b.truncate(rng.gen_range(0..len)),
+            3 if !b.is_empty() => {
+                let (i, n) = (rng.gen_range(0..b.len()), rng.gen_range(1..=16.min(b.len())));
+                let chunk: Vec<u8> = b[i..(i + n).min(b.len())].to_vec();
+                let at = rng.gen_range(0..=b.len());
+                b.splice(at..at, chunk);
+            }
+            4 => {
+                let at = rng.gen_range(0..=b.len());
+                let n = rng.gen_range(1..=8);
+                let bytes: Vec<u8> = (0..n).map(|_| rng.gen()).collect();
+                b.splice(at..at, bytes);
+            }
+            5 if b.len() >= 4 => {
+                // overwrite 4 bytes with an extreme little- or big-endian integer (sizes, counts)
+                let i = rng.gen_range(0..b.len() - 3);
+                let v: u32 = [0, 1, 0x7fff_ffff, 0xffff_ffff, 0x8000_0000, 65536][rng.gen_range(0..6)];
+                let bytes = if rng.gen() { v.to_le_bytes() } else { v.to_be_bytes() };
+                b[i..i + 4].copy_from_slice(&bytes);
+            }
+            _ if !b.is_empty() => {
+                let (i, j) = (rng.gen_range(0..b.len()), rng.gen_range(0..b.len()));
+                b.swap(i, j);
+            }
+            _ => b.push(rng.gen()),
+        }
+    }
+    b
+}
+
+struct Figures {
+    execs: u64,
+    accepted: u64,
+    crashes: Vec<PathBuf>,
+}
+
+fn fuzz(t: &Target, dir: &Path, budget: Duration, seed: u64, crash_dir: &Path) -> Result<Figures> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ t.name.bytes().fold(0u64, |h, c| h.wrapping_mul(31).wrapping_add(u64::from(c))));
+    let mut f = Figures { execs: 0, accepted: 0, crashes: vec![] };
+    if t.seeds.is_empty() {
+        return Ok(f);
+    }
+    let path = dir.join(format!("input.{}", t.ext));
+    let mut corpus = t.seeds.clone();
+    let start = Instant::now();
+    while start.elapsed() < budget {
+        let parent = &corpus[rng.gen_range(0..corpus.len())];
+        let input = mutate(&mut rng, parent);
+        std::fs::write(&path, &input).with_context(|| format!("writing {}", path.display()))?;
+        f.execs += 1;
+        match std::panic::catch_unwind(|| (t.read)(&path)) {
+            Ok(true) => {
+                f.accepted += 1;
+                // inputs still accepted keep the structure: mutate them further
+                if corpus.len() < 256 {
+                    corpus.push(input);
+                }
+            }
+            Ok(false) => {}
+            Err(_) => {
+                std::fs::create_dir_all(crash_dir)?;
+                let out = crash_dir.join(format!("{}-{}.{}", t.name, f.crashes.len(), t.ext));
+                std::fs::write(&out, &input)?;
+                f.crashes.push(out);
+            }
+        }
+    }
+    Ok(f)
+}
+
+fn main() -> Result<()> {
+    let mut args = std::env::args().skip(1);
+    let (mut seconds, mut only, mut seed) = (10.0f64, None::<String>, 0u64);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--seconds" => seconds = args.next().context("--seconds needs a value")?.parse().context("--seconds")?,
+            "--target" => only = Some(args.next().context("--target needs a name")?),
+            "--seed" => seed = args.next().context("--seed needs a value")?.parse().context("--seed")?,
+            other => bail!("unknown argument {other:?} (smf-fuzz [--seconds N] [--target NAME] [--seed S])"),
+        }
+    }
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--seconds {seconds}: must be positive");
+    }
+    tch::set_num_threads(1);
+    // readers report errors; a panic (the bug we look for) is counted, not printed per input
+    std::panic::set_hook(Box::new(|_| {}));
+    let dir = tempfile::tempdir()?;
+    let crash_dir = smf_core::workspace_root().join("fuzz-crashes");
+    let mut all = targets(dir.path())?;
+    if let Some(n) = &only {
+        all.retain(|t| t.name == n);
+        if all.is_empty() {
+            bail!("--target {n}: no such target");
+        }
+    }
+    let mut crashed = 0;
+    for t in &all {
+        if t.seeds.is_empty() {
+            println!("fuzz {} skipped (no seed: run `cargo xtask fuzz`, which makes one with the venv's torch)", t.name);
+            continue;
+        }
+        let f = fuzz(t, dir.path(), Duration::from_secs_f64(seconds), seed, &crash_dir)?;
+        println!("fuzz {} seconds={seconds} execs={} accepted={} crashes={}", t.name, f.execs, f.accepted, f.crashes.len());
+        for c in &f.crashes {
+            println!("  crash input saved: {}", c.display());
+        }
+        crashed += f.crashes.len();
+    }
+    if crashed > 0 {
+        bail!("{crashed} input(s) made a reader panic (saved under {})", crash_dir.display());
+    }
+    Ok(())
+}
