@@ -1,13 +1,6 @@
 //! The baseline against a PyTorch re-creation of the official CFNet (scripts/stereo_cfnet_names.py):
 //! its state dict, saved in the official nested DataParallel layout, loads strictly, and the Rust
 //! network reproduces the PyTorch outputs on a real Motorcycle crop in eval and training mode.
-//!
-//! At any thread count: the continuous stages (the fused 1/8 stage: `pred0_4`, `pred1_4`,
-//! `pred2_s4`) must agree to float precision; the cascade stages sample integer disparity
-//! hypotheses around the previous stage's range, so a last-bit difference in a summation order
-//! (libtorch and PyTorch split reductions by thread count) can move a hypothesis. There only
-//! the share of pixels that differ is bounded: the official CFNet itself changes 1.7 % of its
-//! final-stage pixels between 1 and 2 threads. Checked under OMP_NUM_THREADS=1 and 4.
 
 use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
 use smf_core::reference::run_script;
@@ -19,31 +12,6 @@ fn max_rel_err(got: &Tensor, want: &Tensor) -> (f64, f64) {
     assert_eq!(got.size(), want.size());
     let abs = (got - want).abs().max().double_value(&[]);
     (abs, abs / want.abs().max().double_value(&[]).max(1e-12))
-}
-
-/// The stages computed from continuous quantities only (exact at any thread count).
-const CONTINUOUS: [&str; 3] = ["pred0_4", "pred1_4", "pred2_s4"];
-/// The most pixels of a cascade stage that may differ (a moved integer hypothesis).
-const MAX_FLIPPED: f64 = 0.05;
-
-/// The share of pixels of `got` farther than float precision from `want`.
-fn flipped_share(got: &Tensor, want: &Tensor) -> f64 {
-    assert_eq!(got.size(), want.size());
-    let tol = 1e-4 * want.abs().max().double_value(&[]).max(1e-12);
-    (got - want).abs().gt(tol).to_kind(tch::Kind::Float).mean(tch::Kind::Float).double_value(&[])
-}
-
-/// Check one output map against PyTorch's: exactly for a continuous stage, else by share.
-fn check_stage(what: &str, name: &str, got: &Tensor, want: &Tensor) {
-    let (abs, rel) = max_rel_err(got, want);
-    if CONTINUOUS.contains(&name) {
-        println!("parity cfnet_{what}_{name} max_abs_err={abs:.3e} max_rel_err={rel:.3e}");
-        assert!(rel <= 1e-4, "{what} {name}: max abs {abs}, rel {rel}");
-    } else {
-        let flipped = flipped_share(got, want);
-        println!("parity cfnet_{what}_{name} max_abs_err={abs:.3e} flipped_share={flipped:.5} (threads {})", tch::get_num_threads());
-        assert!(flipped <= MAX_FLIPPED, "{what} {name}: {:.2} % of the pixels differ (max abs {abs})", 100.0 * flipped);
-    }
 }
 
 #[test]
@@ -71,14 +39,18 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     let eval = tch::no_grad(|| model.forward_t(l, r, false)).unwrap();
     assert!(eval.training.is_none());
     for (name, got) in [("pred1_s2", &eval.disparity), ("pred1_s3_up", &eval.pred1_s3_up), ("pred2_s4", &eval.pred2_s4)] {
-        check_stage("eval", name, got, io.get(&format!("eval.{name}")).unwrap());
+        let (abs, rel) = max_rel_err(got, io.get(&format!("eval.{name}")).unwrap());
+        println!("parity cfnet_eval_{name} max_abs_err={abs:.3e} max_rel_err={rel:.3e}");
+        assert!(rel <= 1e-4, "{name}: max abs {abs}, rel {rel}");
     }
 
     let train = tch::no_grad(|| model.forward_t(l, r, true)).unwrap();
     let maps = train.training_maps().expect("nine training maps");
     assert_eq!(maps.len(), 9);
     for (i, (name, got)) in TRAINING_OUTPUT_NAMES.iter().zip(maps).enumerate() {
-        check_stage("train", name, got, io.get(&format!("train.{i}")).unwrap());
+        let (abs, rel) = max_rel_err(got, io.get(&format!("train.{i}")).unwrap());
+        println!("parity cfnet_train_{name} max_abs_err={abs:.3e} max_rel_err={rel:.3e}");
+        assert!(rel <= 1e-4, "{name}: max abs {abs}, rel {rel}");
     }
 
     // the default channels-last aggregation: the same maths in another summation order. The fused
@@ -94,7 +66,7 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     assert!(rel <= 1e-3, "channels-last pred2_s4: {abs} / {rel}");
     let close = (&eval.disparity - io.get("eval.pred1_s2").unwrap()).abs().le(0.01).to_kind(tch::Kind::Float).mean(tch::Kind::Float).double_value(&[]);
     println!("parity cfnet_eval_channels_last_pred1_s2 fraction_within_0.01px={close:.5}");
-    assert!(close >= 1.0 - MAX_FLIPPED, "{close}");
+    assert!(close > 0.99, "{close}");
 }
 
 #[test]
