@@ -31,7 +31,17 @@ pub struct ModelArgs {
     /// trained on — that range divided by --max-disp, so large disparities stay inside it.
     #[arg(long)]
     pub scale: Option<f64>,
+    /// Memory budget in GiB: a pair whose estimated need is larger is refused before the network
+    /// runs; default: what the machine (and `ulimit -v`) leaves on CPU, no check on a GPU; 0 = no check.
+    #[arg(long)]
+    pub max_memory: Option<f64>,
 }
+
+/// The smallest image side (px) the network gives a meaningful disparity for: its coarsest
+/// level is 1/32 of the input, and the cost volume needs at least two cells of it across.
+pub const MIN_SIDE: usize = 64;
+/// The largest `--max-disp` accepted before any image is seen.
+pub const MAX_DISP_LIMIT: i64 = 1 << 14;
 
 /// What loading a checkpoint did: source keys renamed and dropped, tensors loaded.
 #[derive(Debug, Default)]
@@ -48,8 +58,8 @@ pub struct LoadSummary {
 pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     let mut cfg = StereoConfig::resolve(name).with_context(|| format!("--config {name}"))?;
     if let Some(d) = max_disp {
-        if d < 1 {
-            bail!("--max-disp {d}: must be a positive number of pixels");
+        if !(1..=MAX_DISP_LIMIT).contains(&d) {
+            bail!("--max-disp {d}: must be a number of pixels from 1 to {MAX_DISP_LIMIT} (and at most the image width)");
         }
         let m = StereoConfig::INPUT_MULTIPLE;
         let rounded = (d + m - 1) / m * m;
@@ -152,6 +162,66 @@ pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<
     let (renamed, dropped) = ck.apply(&rules_for(&ck))?;
     let report = predictor.load_opened(&ck)?;
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
+}
+
+/// Check one pair before the network runs on it: the size is at least [`MIN_SIDE`], an explicit
+/// `--max-disp` is no larger than the image is wide (rounded up to the network's multiple of
+/// 32), and the estimated memory fits the budget (see [`crate::memory`]).
+pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
+    let (w, h) = (img.width, img.height);
+    if w < MIN_SIDE || h < MIN_SIDE {
+        bail!("{name}: the images are {w}x{h}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
+    }
+    let m = StereoConfig::INPUT_MULTIPLE;
+    let widest = (w as i64 + m - 1) / m * m;
+    if let Some(d) = args.max_disp.filter(|d| *d > widest) {
+        bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
+    }
+    let budget = crate::memory::budget(args.max_memory, p.device())?;
+    // the network runs at the predictor's scale (see `--scale`)
+    let scaled = |n: usize| ((n as f64 * p.scale()).round() as usize).max(1);
+    crate::memory::check(name, p.config(), scaled(w), scaled(h), budget)
+}
+
+thread_local! {
+    /// Set while [`guard`] runs: the panic hook stays silent, the panic becomes an error.
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// True while a [`guard`]ed call runs on this thread (the `smf` panic hook then prints nothing).
+pub fn guarded() -> bool {
+    GUARDED.with(std::cell::Cell::get)
+}
+
+/// Run `f`, turning a panic inside it (libtorch failing inside an infallible tensor op, above all
+/// an allocation failure) into an error naming `what` and its size.
+pub fn guard<T>(what: &str, width: usize, height: usize, f: impl FnOnce() -> smf_core::Result<T>) -> Result<T> {
+    GUARDED.with(|g| g.set(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(false));
+    match r {
+        Ok(r) => r.with_context(|| format!("predicting {what} ({width}x{height})")),
+        Err(payload) => {
+            let msg = payload
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| payload.downcast_ref::<&str>().copied())
+                .unwrap_or("unknown failure");
+            let first = torch_message(msg);
+            if msg.contains("alloc") || msg.contains("out of memory") || msg.contains("OutOfMemory") {
+                bail!("predicting {what} ({width}x{height}): out of memory ({first}); downscale or crop the images, or use a smaller --max-disp or network")
+            }
+            bail!("predicting {what} ({width}x{height}): libtorch failed: {first}")
+        }
+    }
+}
+
+/// The first line of libtorch's message inside a panic text (without `unwrap()`'s wrapper
+/// and the C++ stack trace).
+fn torch_message(msg: &str) -> &str {
+    let m = msg.find("Torch(\"").map_or(msg, |i| &msg[i + 7..]);
+    let end = [m.find("\\n"), m.find('\n')].into_iter().flatten().min().unwrap_or(m.len());
+    m[..end].trim_end_matches("\")")
 }
 
 /// `[3, H, W]` float tensor of an RGB image in 0..1.
