@@ -351,7 +351,13 @@ def randomise_bn_and_uncertainty(model, gen):
 
 
 def motorcycle_crop(name, h, w):
-    img = np.asarray(Image.open(ROOT / "data" / "motorcycle" / name).convert("RGB"), dtype=np.float32) / 255.0
+    """A centred h x w crop of a Motorcycle view, ImageNet-normalised. A crop larger than the 741x500
+    image (KITTI's 384x1248 is wider) is taken from the image scaled up just enough to hold it."""
+    pil = Image.open(ROOT / "data" / "motorcycle" / name).convert("RGB")
+    scale = max(h / pil.height, w / pil.width)
+    if scale > 1:
+        pil = pil.resize((math.ceil(pil.width * scale), math.ceil(pil.height * scale)), Image.BILINEAR)
+    img = np.asarray(pil, dtype=np.float32) / 255.0
     top, left = (img.shape[0] - h) // 2, (img.shape[1] - w) // 2
     t = torch.from_numpy(img[top:top + h, left:left + w].copy()).permute(2, 0, 1).unsqueeze(0)
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)

@@ -3,6 +3,8 @@
 //! the `smf` binary.
 
 mod bench;
+mod elf;
+mod pack;
 mod parity;
 mod setup;
 
@@ -22,6 +24,8 @@ tasks:
            Motorcycle, evaluate after each stage (args go to `smf train`, e.g. --config F --resume)
   parity   compare the foundation-model encoders with their PyTorch references [sam] [dinov2] [imgfocus] [names]
   bench    ours vs PyTorch side by side, `bench <name> smf_ms= torch_ms= ratio=` lines (args: smf-bench --help)
+  device-pack  build and stage the GPU check (binaries, scripts, configs, Motorcycle) into
+           device-pack/ (< 64 MiB) for a machine without Rust; `device-pack --help`
 ";
 
 fn main() -> Result<()> {
@@ -36,6 +40,7 @@ fn main() -> Result<()> {
         "train" => train(&rest),
         "parity" => parity::parity(&rest),
         "bench" => bench::bench(&rest),
+        "device-pack" => pack::device_pack(&rest),
         "" | "help" | "--help" | "-h" => {
             print!("{HELP}");
             Ok(())

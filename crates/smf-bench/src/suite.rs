@@ -42,6 +42,14 @@ pub fn smoke_cases() -> Vec<Case> {
     ]
 }
 
+/// What `smf-bench --smoke` runs (the device check's CPU dry run among others): the smoke cases
+/// plus a whole `tiny` SMFormer, so that every kind of case the device runs also runs here.
+pub fn smoke_cli_cases() -> Vec<Case> {
+    let mut cases = smoke_cases();
+    cases.push(Case::SmFormer { preset: "tiny".into(), h: 64, w: 128 });
+    cases
+}
+
 /// Keep the cases whose name contains one of `patterns` (all of them when `patterns` is empty).
 pub fn select(cases: Vec<Case>, patterns: &[String]) -> Vec<Case> {
     cases.into_iter().filter(|c| patterns.is_empty() || patterns.iter().any(|p| c.name().contains(p.as_str()))).collect()

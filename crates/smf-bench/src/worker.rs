@@ -1,4 +1,5 @@
-//! The PyTorch side: `scripts/bench_worker.py` started once in the repository's `.venv` and kept
+//! The PyTorch side: `scripts/bench_worker.py` started once in the repository's `.venv` (or the
+//! interpreter and script folder named by `SMF_PYTHON` / `SMF_SCRIPTS_DIR`, see smf-core's `reference`) and kept
 //! alive, one JSON command per line on its stdin, one JSON answer per line on its stdout, so that
 //! interpreter start-up, imports and model building are never timed (the worker times its forward).
 
@@ -36,7 +37,7 @@ impl TorchWorker {
     pub fn start() -> Result<Self> {
         let py = reference::python();
         if !py.exists() {
-            return Err(Error::invalid(py.display().to_string(), "the .venv is missing: run `cargo xtask setup`"));
+            return Err(reference::missing_python(&py));
         }
         let mut child = Command::new(&py)
             .arg(reference::script(SCRIPT))

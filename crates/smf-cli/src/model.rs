@@ -6,8 +6,10 @@
 use anyhow::{bail, Context, Result};
 use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
 use smf_data::{DisparityMap, Image};
-use smf_stereo::{Predictor, StereoConfig};
+use smf_stereo::{Predictor, SmFormer, StereoConfig};
+use smf_vfm::config::Precision;
 use std::path::{Path, PathBuf};
+use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 /// Where the network comes from (shared by `infer` and `eval`).
@@ -26,6 +28,34 @@ pub struct ModelArgs {
     /// cpu, cuda, cuda:N or auto (the first GPU when there is one).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// Run the foundation-model backbone in bfloat16 (CUDA only; outputs stay float32).
+    #[arg(long)]
+    pub bf16: bool,
+    /// Allow TF32 in CUDA matmuls and cuDNN convolutions (CUDA only). Without it, fp32 means fp32
+    /// (libtorch's default would let cuDNN convolutions use TF32).
+    #[arg(long)]
+    pub tf32: bool,
+    /// Seed libtorch's generators before the network is built, so that random weights (no
+    /// --checkpoint) are the same from run to run and between --bf16 and fp32 runs.
+    #[arg(long)]
+    pub seed: Option<i64>,
+}
+
+/// Check that the CUDA-only precisions are asked for on CUDA and apply to the network; set the
+/// process-wide TF32 flag on CUDA.
+pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result<()> {
+    let asked: Vec<&str> = [(args.bf16, "--bf16"), (args.tf32, "--tf32")].iter().filter(|(on, _)| *on).map(|(_, f)| *f).collect();
+    if !device.is_cuda() {
+        if !asked.is_empty() {
+            bail!("{} appl{} to CUDA only, but the device is the CPU (--device {}); use --device cuda", asked.join(" and "), if asked.len() == 1 { "ies" } else { "y" }, args.device);
+        }
+        return Ok(());
+    }
+    if args.bf16 && cfg.backbone.is_none() {
+        bail!("--bf16 runs the foundation-model backbone in bfloat16, and the {:?} network has none", cfg.name);
+    }
+    smf_vfm::tf32::set_tf32(args.tf32);
+    Ok(())
 }
 
 /// What loading a checkpoint did: source keys renamed and dropped, tensors loaded.
@@ -80,7 +110,19 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     };
     let cfg = config(&name, args.max_disp.or(trained.and_then(|t| t.1)))?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
-    let predictor = Predictor::new(&cfg, device).with_context(|| format!("building the {:?} network", cfg.name))?;
+    precision(args, &cfg, device)?;
+    if let Some(seed) = args.seed {
+        tch::manual_seed(seed);
+    }
+    let vs = VarStore::new(device);
+    let bf16 = args.bf16;
+    let model = SmFormer::build_with(&vs, &cfg, |vfm| {
+        if bf16 {
+            vfm.runtime.precision = Precision::Bf16;
+        }
+    })
+    .with_context(|| format!("building the {:?} network", cfg.name))?;
+    let predictor = Predictor::from_model(vs, model);
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();

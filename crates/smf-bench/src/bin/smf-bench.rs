@@ -2,8 +2,9 @@
 //! one `bench <name> smf_ms=… torch_ms=… ratio=…` line per case.
 
 use clap::Parser;
-use smf_bench::suite::{default_cases, select, smoke_cases};
+use smf_bench::suite::{default_cases, select, smoke_cli_cases};
 use smf_bench::{run_case, BenchOptions, TorchWorker};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Side-by-side benchmarks of smformer-rs against the PyTorch references.
@@ -28,9 +29,12 @@ struct Args {
     /// Only the cases whose name contains one of these (comma-separated or repeated).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
-    /// The tiny cases of the harness test instead of the full list.
+    /// Tiny cases instead of the full list: the harness test's, plus a whole `tiny` SMFormer.
     #[arg(long)]
     smoke: bool,
+    /// Folder for each case's weights, inputs and reference outputs (default: target/bench of the checkout it was built in).
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
     /// TF32 matmuls / convolutions on CUDA, both sides.
     #[arg(long)]
     tf32: bool,
@@ -75,13 +79,16 @@ fn main() -> ExitCode {
         eprintln!("smf-bench: {e}");
         return ExitCode::FAILURE;
     }
-    let cases = select(if args.smoke { smoke_cases() } else { default_cases(device.is_cuda()) }, &args.only);
+    let cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda()) }, &args.only);
     if args.list || cases.is_empty() {
         cases.iter().for_each(|c| println!("{}", c.name()));
         return if cases.is_empty() { ExitCode::FAILURE } else { ExitCode::SUCCESS };
     }
     if device.is_cuda() {
         tch::Cuda::cudnn_set_benchmark(true);
+        // libtorch allows TF32 in cuDNN convolutions by default; the worker sets both flags to
+        // --tf32, so set ours the same way (fp32 means fp32 on both sides)
+        smf_vfm::tf32::set_tf32(args.tf32);
     }
     println!("# smf-bench device={} threads={} n={} warmup={} tf32={} bf16={}", opts.device_name(), opts.threads, opts.n, opts.warmup, opts.tf32, opts.bf16);
     println!("# machine {} loadavg=\"{}\"", machine(), loadavg());
@@ -92,9 +99,10 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let work_dir = args.work_dir.clone().unwrap_or_else(|| smf_core::workspace_root().join("target/bench"));
     let mut failed = false;
     for case in &cases {
-        let dir = smf_core::workspace_root().join("target/bench").join(case.name());
+        let dir = work_dir.join(case.name());
         match run_case(case, &mut worker, &dir, &opts) {
             Ok(line) => println!("{line}"),
             Err(e) => {
