@@ -1,7 +1,7 @@
 //! Every bad input exits with status 1 and a message naming the file or flag at fault, never a
 //! panic: missing and unreadable files, corrupt and truncated images, left/right size mismatch,
 //! unsupported extensions, checkpoints that do not fit the config or are corrupt, CUDA asked for
-//! without a GPU, and inconsistent flags.
+//! without a GPU, CUDA-only precisions (--bf16, --tf32) on the CPU, and inconsistent flags.
 
 mod common;
 
@@ -105,6 +105,16 @@ fn cuda_asked_for_without_a_gpu_is_a_clear_error() {
     fails(&[&args[..], &["--device", "cuda"]].concat(), &["--device cuda", "CUDA is not available"]);
     fails(&[&args[..], &["--device", "tpu"]].concat(), &["tpu", "cuda:N"]);
     fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cuda:1"], &["CUDA is not available"]);
+}
+
+#[test]
+fn cuda_only_precisions_are_refused_on_the_cpu() {
+    let p = small_pair();
+    let base = infer_args(s(&p.left), s(&p.right), "/tmp/d.pfm");
+    fails(&[&base[..], &["--bf16"]].concat(), &["--bf16 applies to CUDA only", "--device cpu", "use --device cuda"]);
+    fails(&[&base[..], &["--tf32"]].concat(), &["--tf32 applies to CUDA only"]);
+    fails(&[&base[..], &["--bf16", "--tf32"]].concat(), &["--bf16 and --tf32 apply to CUDA only"]);
+    fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cpu", "--bf16"], &["--bf16 applies to CUDA only"]);
 }
 
 #[test]

@@ -165,3 +165,18 @@ fn an_unrectified_pair_gets_a_warning_and_the_real_pair_does_not() {
     let err = run(&shifted);
     assert!(err.contains("looks unrectified") && err.contains("6 rows lower"), "{err}");
 }
+
+#[test]
+fn seeded_random_weights_repeat_exactly_and_another_seed_differs() {
+    let pair = small_pair();
+    let dir = scratch().join("seeded");
+    let run = |seed: &str, name: &str| {
+        let path = dir.join(name);
+        let (_, err) = ok(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&path), "--device", "cpu", "--seed", seed]);
+        assert!(err.contains("random weights"), "{err}");
+        read_disparity(&path).unwrap().data
+    };
+    let a = run("3", "a.pfm");
+    assert_eq!(a, run("3", "b.pfm"), "the same seed gives the same network");
+    assert_ne!(a, run("4", "c.pfm"), "another seed gives another network");
+}
