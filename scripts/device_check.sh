@@ -9,11 +9,14 @@
 #   bench_bf16   the ViT-L encoder and the whole sam_vit_l with --bf16 (CFNet has no encoder to cast)
 #   inputs       (tiny size only) a 128x256 crop of Motorcycle for the infer steps
 #   infer_fp32   smf infer on Motorcycle (sam_vit_l, seeded random weights or --checkpoint), EPE vs GT
-#   infer_bf16   the same with --bf16          (CPU: infer_fp32_again, the same fp32 run once more)
-#   disp_diff    |bf16 - fp32| over the whole map and the EPE difference on the GT pixels
+#   infer_bf16   the same with --bf16
+#   infer_fp32_again   the fp32 run once more (same seed), for the noise floor of the comparison
+#   disp_diff_bf16     |bf16 - fp32| over the whole map and the EPE difference on the GT pixels (CUDA only)
+#   disp_diff_fp32     the same between the two fp32 runs (exactly 0 on the CPU)
 #   train_step   smf train: the dual-branch self-supervised step of sam_vit_l at 320x832, batch 1, timed
 #   dist_1rank   smf-dist-selftest verify nccl cuda, one rank           (CPU: gloo cpu)
-#   dist_2ranks  the same with 2 ranks on the one GPU (NCCL may refuse) (CPU: gloo cpu)
+#   dist_2ranks  the same with 2 ranks on the one GPU (CPU: gloo cpu); NCCL may refuse two ranks
+#                on one GPU, so on CUDA a failure here is reported as status=allowed-failure
 #   dist_gloo_cuda_2ranks  Gloo on CUDA tensors, 2 ranks (CUDA only)
 #
 # Every step runs under `timeout`, inside an overall budget, and prints its own output and a
@@ -69,6 +72,10 @@ if [ -z "$PY" ]; then
 fi
 LOGDIR=${LOGDIR:-/tmp/smf-device-check}
 WORK=${WORK:-/tmp/smf-device-check-work}
+# the steps run in the pack's folder: make the paths given relative to the caller's absolute
+abspath() { case "$1" in /*|"") printf '%s' "$1" ;; *) printf '%s/%s' "$PWD" "$1" ;; esac; }
+case "$PY" in */*) PY=$(abspath "$PY") ;; esac
+LOGDIR=$(abspath "$LOGDIR") WORK=$(abspath "$WORK") TORCH_LIB=$(abspath "$TORCH_LIB") CHECKPOINT=$(abspath "$CHECKPOINT")
 mkdir -p "$LOGDIR" "$WORK" || exit 2
 LOG="$LOGDIR/device_check.log" SUMMARY="$LOGDIR/summary.txt"
 : >"$LOG"; : >"$SUMMARY"
@@ -127,10 +134,11 @@ sampler_stop() {
   if [ -n "$SAMPLER_PID" ]; then kill "$SAMPLER_PID" 2>/dev/null; wait "$SAMPLER_PID" 2>/dev/null; SAMPLER_PID=""; fi
 }
 
-# step NAME CAP_SECONDS [--expect-error PATTERN] -- COMMAND...
+# step NAME CAP_SECONDS [--expect-error PATTERN | --may-fail] -- COMMAND...
 step() {
-  local name=$1 cap=$2 expect=""; shift 2
+  local name=$1 cap=$2 expect="" mayfail=0; shift 2
   if [ "$1" = --expect-error ]; then expect=$2; shift 2; fi
+  if [ "$1" = --may-fail ]; then mayfail=1; shift; fi
   [ "$1" = -- ] && shift
   wanted "$name" || return 0
   local now left t
@@ -157,10 +165,11 @@ step() {
   elif [ "$rc" = 0 ]; then status=ok
   elif [ "$rc" = 124 ] || [ "$rc" = 137 ]; then status=timeout
   else status=failed; fi
+  [ "$status" != ok ] && [ $mayfail = 1 ] && status=allowed-failure
   peak="peak_gpu_mib=na"
   [ -s "$samples" ] && peak=$("$PY" scripts/device_check.py gpu-peak "$samples" 2>/dev/null || echo "peak_gpu_mib=na")
   echo "step $name status=$status rc=$rc secs=$secs $peak" | tee -a "$SUMMARY"
-  if [ "$status" = ok ] || [ "$status" = expected-error ]; then NOK=$((NOK + 1)); else NFAIL=$((NFAIL + 1)); fi
+  case "$status" in ok|expected-error|allowed-failure) NOK=$((NOK + 1)) ;; *) NFAIL=$((NFAIL + 1)) ;; esac
 }
 
 env_report() {
@@ -192,19 +201,19 @@ TF32_EXPECT=() BF16_EXPECT=()
 step bench_tf32 120 "${TF32_EXPECT[@]}" -- "$BIN/smf-bench" --device "$DEVICE" --tf32 "${BENCH_SIZES[@]}" --work-dir "$WORK/bench"
 step bench_bf16 90 "${BF16_EXPECT[@]}" -- "$BIN/smf-bench" --device "$DEVICE" --bf16 "${BENCH_BF16[@]}" --work-dir "$WORK/bench"
 [ "$SIZE" = tiny ] && step inputs 30 -- "$PY" scripts/device_check.py crop data/motorcycle "$MOTO" 128x256
+rm -f "$WORK"/disp_*.pfm # never compare the maps of an earlier run
 step infer_fp32 90 -- "${INFER[@]}" --out "$WORK/disp_fp32.pfm"
-if [ $CUDA = 1 ]; then
-  step infer_bf16 90 -- "${INFER[@]}" --bf16 --out "$WORK/disp_bf16.pfm"
-  step disp_diff 30 -- "$PY" scripts/device_check.py disp-diff "$WORK/disp_fp32.pfm" "$WORK/disp_bf16.pfm" --gt "$MOTO/disp0GT.pfm"
-else
-  step infer_bf16 30 --expect-error "CUDA only" -- "${INFER[@]}" --bf16 --out "$WORK/disp_bf16.pfm"
-  step infer_fp32_again 90 -- "${INFER[@]}" --out "$WORK/disp_fp32_again.pfm"
-  step disp_diff 30 -- "$PY" scripts/device_check.py disp-diff "$WORK/disp_fp32.pfm" "$WORK/disp_fp32_again.pfm" --gt "$MOTO/disp0GT.pfm"
-fi
+step infer_bf16 90 "${BF16_EXPECT[@]}" -- "${INFER[@]}" --bf16 --out "$WORK/disp_bf16.pfm"
+step infer_fp32_again 90 -- "${INFER[@]}" --out "$WORK/disp_fp32_again.pfm"
+DIFF=("$PY" scripts/device_check.py disp-diff "$WORK/disp_fp32.pfm")
+[ $CUDA = 1 ] && step disp_diff_bf16 30 -- "${DIFF[@]}" "$WORK/disp_bf16.pfm" --gt "$MOTO/disp0GT.pfm"
+step disp_diff_fp32 30 -- "${DIFF[@]}" "$WORK/disp_fp32_again.pfm" --gt "$MOTO/disp0GT.pfm"
 rm -rf "$WORK/train"
 step train_step 150 -- train_step
 step dist_1rank 40 -- "$BIN/smf-dist-selftest" verify $DIST_BACKEND $DIST_DEVICE
-step dist_2ranks 40 -- "$BIN/smf-dist-selftest" launch 2 verify $DIST_BACKEND $DIST_DEVICE
+DIST2_MAY=()
+[ $CUDA = 1 ] && DIST2_MAY=(--may-fail)
+step dist_2ranks 40 "${DIST2_MAY[@]}" -- "$BIN/smf-dist-selftest" launch 2 verify $DIST_BACKEND $DIST_DEVICE
 [ $CUDA = 1 ] && step dist_gloo_cuda_2ranks 40 -- "$BIN/smf-dist-selftest" launch 2 verify gloo cuda
 
 echo "device_check done: ok=$NOK failed=$NFAIL skipped=$NSKIP secs=$(( $(date +%s) - START )) (summary: $SUMMARY)" | tee -a "$SUMMARY"

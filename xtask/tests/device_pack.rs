@@ -105,7 +105,7 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
         ("infer_fp32", "ok"),
         ("infer_bf16", "expected-error"),
         ("infer_fp32_again", "ok"),
-        ("disp_diff", "ok"),
+        ("disp_diff_fp32", "ok"),
         ("train_step", "ok"),
         ("dist_1rank", "ok"),
         ("dist_2ranks", "ok"),
