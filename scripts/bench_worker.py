@@ -190,6 +190,9 @@ class Worker:
             torch.cuda.synchronize()
 
     def setup(self, msg):
+        # every reference is built on the CPU from CPU generators; an earlier CUDA case left the
+        # default device at cuda (below), where `torch.rand(..., generator=<cpu>)` would fail
+        torch.set_default_device("cpu")
         torch.set_num_threads(int(msg["threads"]))
         self.device = torch.device("cuda" if msg.get("device") == "cuda" else "cpu")
         if self.device.type == "cuda":
