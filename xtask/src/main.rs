@@ -3,6 +3,8 @@
 //! the `smf` binary.
 
 mod bench;
+mod elf;
+mod pack;
 mod parity;
 mod setup;
 
@@ -30,6 +32,8 @@ tasks:
   bench    ours vs PyTorch side by side, `bench <name> smf_ms= torch_ms= ratio=` lines (args: smf-bench --help)
   fuzz     mutation-fuzz every file reader, `fuzz <target> seconds= execs= crashes=` lines
            (args: --seconds N per target [default 10], --target NAME, --seed S)
+  device-pack  build and stage the GPU check (binaries, scripts, configs, Motorcycle) into
+           device-pack/ (< 64 MiB) for a machine without Rust; `device-pack --help`
 ";
 
 fn main() -> Result<()> {
@@ -47,6 +51,7 @@ fn main() -> Result<()> {
         "parity" => parity::parity(&rest),
         "bench" => bench::bench(&rest),
         "fuzz" => fuzz(&rest),
+        "device-pack" => pack::device_pack(&rest),
         "" | "help" | "--help" | "-h" => {
             print!("{HELP}");
             Ok(())
