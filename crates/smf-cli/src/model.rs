@@ -211,8 +211,11 @@ pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<
 /// 32), and the estimated memory fits the budget (see [`crate::memory`]).
 pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
     let (w, h) = (img.width, img.height);
-    if w < MIN_SIDE || h < MIN_SIDE {
-        bail!("{name}: the images are {w}x{h}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
+    // the network runs at the predictor's scale (see `--scale`)
+    let scaled = |n: usize| ((n as f64 * p.scale()).round() as usize).max(1);
+    if scaled(w) < MIN_SIDE || scaled(h) < MIN_SIDE {
+        let at = if p.scale() < 1.0 { format!(" at inference scale {:.3}", p.scale()) } else { String::new() };
+        bail!("{name}: the images are {w}x{h}{at}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
     }
     let m = StereoConfig::INPUT_MULTIPLE;
     let widest = (w as i64 + m - 1) / m * m;
@@ -220,8 +223,6 @@ pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> 
         bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
     }
     let budget = crate::memory::budget(args.max_memory, p.device())?;
-    // the network runs at the predictor's scale (see `--scale`)
-    let scaled = |n: usize| ((n as f64 * p.scale()).round() as usize).max(1);
     crate::memory::check(name, p.config(), scaled(w), scaled(h), budget)
 }
 

@@ -8,8 +8,8 @@
 //!
 //! Each surface has a left-view disparity `d(x, y) = d0 + gx·u + gy·v + kx·u² + ky·v²` with
 //! `u = x − cx`, `v = y − cy`, and a texture painted in left coordinates; a right pixel `x_r`
-//! sees the surface point `x_l` solving `x_l − d(x_l, y) = x_r` (from `x_r = x_l − d`), found by
-//! Newton's method (exact in one step for planes; `∂d/∂x ≤ 0.5` keeps it monotone).
+//! sees the surface point `x_l` solving `x_l − d(x_l, y) = x_r` (from `x_r = x_l − d`), a quadratic
+//! solved in closed form on its monotone branch (`∂d/∂x < 1` over each shape keeps it one-to-one).
 
 use crate::rng::rng_for;
 use crate::{Dataset, DisparityMap, Image, Plane, StereoSample};
@@ -118,9 +118,8 @@ impl Shape {
         }
     }
 
-    /// Points where the disparity of a quadratic surface is extreme over the shape (corners,
-    /// edge midpoints, centre of its bounding box).
-    fn probes(&self, w: f32, h: f32) -> Vec<(f32, f32)> {
+    /// The shape's bounding box `(x0, y0, x1, y1)`.
+    fn bounds(&self, w: f32, h: f32) -> (f32, f32, f32, f32) {
         let (x0, y0, x1, y1) = match *self {
             Shape::Everywhere => (0.0, 0.0, w, h),
             Shape::Rect { x0, y0, x1, y1 } => (x0, y0, x1, y1),
@@ -130,8 +129,7 @@ impl Shape {
                 (cx - ex, cy - ey, cx + ex, cy + ey)
             }
         };
-        let (xm, ym) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-        [x0, xm, x1].iter().flat_map(|&x| [y0, ym, y1].map(move |y| (x, y))).collect()
+        (x0, y0, x1, y1)
     }
 }
 
@@ -195,21 +193,19 @@ impl Surface {
         self.d0 + self.gx * u + self.gy * v + self.kx * u * u + self.ky * v * v
     }
 
-    fn slope_x(&self, x: f32) -> f32 {
-        self.gx + 2.0 * self.kx * (x - self.cx)
-    }
-
-    /// The left-view x of the surface point seen at right-view `xr` (Newton on x − d(x) = xr).
+    /// The left-view x of the surface point seen at right-view `xr`, solving `x − d(x, y) = xr` in
+    /// closed form: with `u = x − cx`, `kx·u² + (gx − 1)·u + c = 0`, `c = d0 + gy·v + ky·v² + xr − cx`;
+    /// the root on the branch where `x − d(x)` increases (`1 − ∂d/∂x = √D ≥ 0`), written so that it
+    /// is stable for `kx → 0` (planes: `u = c / (1 − gx)`). NaN when no point of the row maps there.
     fn left_x(&self, xr: f32, y: f32) -> f32 {
-        let mut x = xr + self.disparity(xr, y);
-        for _ in 0..6 {
-            let step = (x - self.disparity(x, y) - xr) / (1.0 - self.slope_x(x));
-            x -= step;
-            if step.abs() < 1e-5 {
-                break;
-            }
+        let v = y - self.cy;
+        let c = self.d0 + self.gy * v + self.ky * v * v + xr - self.cx;
+        let b = 1.0 - self.gx;
+        let disc = b * b - 4.0 * self.kx * c;
+        if disc < 0.0 {
+            return f32::NAN;
         }
-        x
+        self.cx + 2.0 * c / (b + disc.sqrt())
     }
 
     fn colour(&self, photos: &[Image], x: f32, y: f32, out: &mut [f32]) {
@@ -268,10 +264,19 @@ fn paint(rng: &mut impl Rng, photos: &[Image]) -> Paint {
     }
 }
 
-/// Scale slopes and curvature down until the disparity stays in `[lo, hi]` at the probes.
-fn fit_slopes(s: &mut Surface, probes: &[(f32, f32)], lo: f32, hi: f32) {
+/// Where the disparity of a quadratic surface can be extreme over the box `b`: its corners, edge
+/// midpoints and centre, and the parabola's vertex `u = −g / (2k)` along each axis, clamped to it.
+fn probes(s: &Surface, (x0, y0, x1, y1): (f32, f32, f32, f32)) -> Vec<(f32, f32)> {
+    let vertex = |g: f32, k: f32, c: f32, lo: f32, hi: f32| if k != 0.0 { (c - g / (2.0 * k)).clamp(lo, hi) } else { (lo + hi) / 2.0 };
+    let xs = [x0, (x0 + x1) / 2.0, x1, vertex(s.gx, s.kx, s.cx, x0, x1)];
+    let ys = [y0, (y0 + y1) / 2.0, y1, vertex(s.gy, s.ky, s.cy, y0, y1)];
+    xs.iter().flat_map(|&x| ys.map(move |y| (x, y))).collect()
+}
+
+/// Scale slopes and curvature down until the disparity stays in `[lo, hi]` over the box.
+fn fit_slopes(s: &mut Surface, bounds: (f32, f32, f32, f32), lo: f32, hi: f32) {
     for _ in 0..20 {
-        if probes.iter().all(|(x, y)| (lo..=hi).contains(&s.disparity(*x, *y))) {
+        if probes(s, bounds).iter().all(|(x, y)| (lo..=hi).contains(&s.disparity(*x, *y))) {
             return;
         }
         s.gx *= 0.5;
@@ -313,8 +318,10 @@ fn object(rng: &mut impl Rng, cfg: &SyntheticConfig, photos: &[Image], lo: f32, 
         (shape, ow, oh)
     };
     let (gx, gy, kx, ky) = tilt(rng, cfg, ew, eh);
+    // bars are slanted at most: a curvature sized by a bar's length folds across its width
+    let (kx, ky) = if thin { (0.0, 0.0) } else { (kx, ky) };
     let mut s = Surface { shape, d0, gx, gy, kx, ky, cx, cy, paint: paint(rng, photos) };
-    fit_slopes(&mut s, &shape.probes(w, h), lo, cfg.max_disparity);
+    fit_slopes(&mut s, shape.bounds(w, h), lo, cfg.max_disparity);
     s
 }
 
@@ -326,7 +333,7 @@ fn scene(cfg: &SyntheticConfig, photos: &[Image], index: usize) -> Vec<Surface> 
     let (gx, gy, kx, ky) = tilt(&mut rng, cfg, w, h);
     let paint_bg = paint(&mut rng, photos);
     let mut bg = Surface { shape: Shape::Everywhere, d0: (cfg.min_disparity + bg_hi) / 2.0, gx: gx * 0.15, gy: gy.abs() * 0.6, kx, ky, cx: w / 2.0, cy: h / 2.0, paint: paint_bg };
-    fit_slopes(&mut bg, &Shape::Everywhere.probes(w, h), cfg.min_disparity, bg_hi);
+    fit_slopes(&mut bg, Shape::Everywhere.bounds(w, h), cfg.min_disparity, bg_hi);
     let mut surfaces = vec![bg];
     let objects = if cfg.objects > 1 { rng.gen_range(cfg.objects.div_ceil(2)..=cfg.objects) } else { cfg.objects };
     for k in 0..objects {
@@ -361,7 +368,7 @@ fn visible_right(surfaces: &[Surface], xr: f32, y: f32) -> (usize, f32, f32) {
     let mut best = (usize::MAX, 0.0, f32::NEG_INFINITY);
     for (i, s) in surfaces.iter().enumerate() {
         let xl = s.left_x(xr, y);
-        if s.shape.contains(xl, y) {
+        if xl.is_finite() && s.shape.contains(xl, y) {
             let d = s.disparity(xl, y);
             if d > best.2 {
                 best = (i, xl, d);

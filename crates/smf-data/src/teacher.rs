@@ -15,6 +15,8 @@ use std::sync::Arc;
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TeacherConfig {
+    /// Use the teacher (`enabled = false` switches off a teacher inherited from the defaults).
+    pub enabled: bool,
     /// Appended to the left image's stem to name its teacher map.
     pub suffix: String,
     /// The matcher's search range in pixels when the pair's calibration gives none (`ndisp`).
@@ -23,7 +25,7 @@ pub struct TeacherConfig {
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        Self { suffix: ".sgbm.pfm".into(), max_disp: 192.0 }
+        Self { enabled: true, suffix: ".sgbm.pfm".into(), max_disp: 192.0 }
     }
 }
 
@@ -120,8 +122,8 @@ mod tests {
         let ds = TeacherDataset::new(inner, cfg).unwrap();
         let s = ds.get(0).unwrap();
         let d = s.disparity.unwrap();
-        assert!(d.data[0].is_infinite() && d.data[1] == 5.0);
-        assert_ne!(d.data, gt.data, "the ground truth is gone");
+        assert!(d.data[0].is_infinite() && d.data[1] == 5.0, "the teacher's map, not the ground truth");
+        assert!(gt.data[1] != 5.0);
         assert_eq!(d.valid_count(), gt.width * gt.height - 1);
         let synthetic = crate::spec::DataSpec::Synthetic(crate::synthetic::SyntheticConfig { width: 32, height: 16, max_disparity: 8.0, length: 1, ..Default::default() });
         let err = TeacherDataset::new(synthetic.open().unwrap(), TeacherConfig::default()).err().unwrap().to_string();

@@ -56,6 +56,9 @@ pub struct StageConfig {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceConfig {
+    /// Print it (`enabled = false` switches off a reference inherited from the defaults).
+    #[serde(default = "yes")]
+    pub enabled: bool,
     /// Its name in the printed line (e.g. `opencv_sgbm`).
     pub method: String,
     /// Appended to the left image's stem (e.g. `.sgbm.pfm`, as `cargo xtask teacher` writes).
@@ -89,6 +92,11 @@ pub struct EvalConfig {
     /// Evaluate on at most this many images.
     #[serde(default)]
     pub max_images: Option<usize>,
+    /// Keep the best-scoring checkpoint of each stage as `<stage>-best` (written when it is made);
+    /// `false` makes it the stage's last checkpoint — for evaluating on the very pair a run adapts
+    /// to, where choosing by its ground truth would be tuning to it.
+    #[serde(default = "yes")]
+    pub keep_best: bool,
     /// A classical method's disparity maps stored beside the left images, scored once with the
     /// same metric code (`reference <name> method=... epe= bad2= d1= density=`, holes as errors).
     #[serde(default)]
@@ -116,7 +124,8 @@ pub struct TrainConfig {
     /// Step checkpoints kept per stage.
     #[serde(default = "three")]
     pub keep_last: usize,
-    /// Weights to start from (a `.safetensors` of this project, e.g. a pre-trained model).
+    /// Weights to start from (a `.safetensors` of this project, e.g. a pre-trained model); `""`
+    /// starts from the network's own initialisation (switching off an `init` of the defaults).
     #[serde(default)]
     pub init: Option<PathBuf>,
     /// Learning-rate multiplier of each parameter group (`[params]` of the network config).
@@ -211,7 +220,10 @@ impl TrainConfig {
             }
             None => PathBuf::from("<defaults>"),
         };
-        let cfg: Self = value.try_into().map_err(|e: toml::de::Error| Error::Config { path: origin.clone(), message: e.to_string().trim_end().to_string() })?;
+        let mut cfg: Self = value.try_into().map_err(|e: toml::de::Error| Error::Config { path: origin.clone(), message: e.to_string().trim_end().to_string() })?;
+        if cfg.init.as_deref().is_some_and(|p| p.as_os_str().is_empty()) {
+            cfg.init = None;
+        }
         cfg.validate().map_err(|m| Error::Config { path: origin, message: m })?;
         Ok(cfg)
     }
@@ -249,12 +261,12 @@ impl TrainConfig {
         let mut jobs: Vec<crate::eval::TeacherJob> = Vec::new();
         let max = self.maxdisp.unwrap_or(192) as f64;
         for stage in [&self.pretrain, &self.finetune].into_iter().flatten().filter(|s| s.enabled) {
-            if let Some(t) = &stage.teacher {
+            if let Some(t) = stage.teacher.as_ref().filter(|t| t.enabled) {
                 jobs.extend(crate::eval::teacher_jobs(stage.data.open()?.as_ref(), &t.suffix, t.max_disp)?);
             }
         }
         if let Some(ev) = self.eval.as_ref().filter(|e| e.enabled) {
-            if let Some(r) = &ev.reference {
+            if let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) {
                 jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), &r.suffix, max)?);
             }
         }

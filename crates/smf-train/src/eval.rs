@@ -54,8 +54,9 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
 }
 
 /// Score a classical method's stored maps (`<left stem><suffix>` beside each left image; +inf, NaN
-/// or ≤ 0 where it has no value) on up to `max_images` samples, holes counted as errors. Returns
-/// the pooled metrics (their `density()` is the share of GT pixels the method covered).
+/// or ≤ 0 where it has no value) on up to `max_images` samples: holes count as errors in bad-τ
+/// and D1, EPE averages over the pixels it predicted. Returns the pooled metrics (their
+/// `density()` is the share of GT pixels the method covered).
 pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<usize>) -> Result<Metrics> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
     let mut total = Metrics::default();

@@ -198,6 +198,11 @@ impl Trainer {
         Ok(reports)
     }
 
+    /// Whether `<stage>-best` is the best-scoring checkpoint (else the stage's last one).
+    fn keeps_best(&self) -> bool {
+        self.cfg.eval.as_ref().is_none_or(|e| e.keep_best)
+    }
+
     fn fresh_state(&self, stage: Stage) -> RunState {
         RunState {
             stage: stage.name().into(),
@@ -215,7 +220,7 @@ impl Trainer {
     /// evaluation set, scored by the same metric code as the network (holes count as errors).
     fn print_reference(&mut self) -> Result<()> {
         let Some(ev) = self.cfg.eval.clone().filter(|e| e.enabled) else { return Ok(()) };
-        let Some(r) = &ev.reference else { return Ok(()) };
+        let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) else { return Ok(()) };
         if !self.is_main() {
             return Ok(());
         }
@@ -238,7 +243,7 @@ impl Trainer {
 
     fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {
         let mut data = cfg.data.open()?;
-        if let Some(t) = &cfg.teacher {
+        if let Some(t) = cfg.teacher.as_ref().filter(|t| t.enabled) {
             data = std::sync::Arc::new(smf_data::teacher::TeacherDataset::new(data, t.clone())?);
         }
         let lc = LoaderConfig {
@@ -338,6 +343,9 @@ impl Trainer {
             }
             if cfg.eval_every > 0 && state.step % cfg.eval_every == 0 && state.step < cfg.steps {
                 bar.suspend(|| self.evaluate(stage, &mut state)).map(drop)?;
+                if self.keeps_best() && state.best.is_some_and(|b| b.1 == state.step) {
+                    self.save(&state, &opt, &queue, true)?;
+                }
             }
         }
         bar.finish_and_clear();
@@ -346,7 +354,9 @@ impl Trainer {
         if report.completed {
             report.eval = self.evaluate(stage, &mut state)?;
         }
-        report.checkpoint = Some(self.save(&state, &opt, &queue, report.eval.is_some() && state.best.is_some_and(|b| b.1 == state.step))?);
+        // without best-keeping (`[eval] keep_best = false`) the stage's last network is its "best"
+        let is_best = report.eval.is_some() && (!self.keeps_best() || state.best.is_some_and(|b| b.1 == state.step));
+        report.checkpoint = Some(self.save(&state, &opt, &queue, is_best)?);
         Ok(report)
     }
 
@@ -380,7 +390,7 @@ impl Trainer {
                 let missing = || Error::invalid("loader", "fine-tuning needs the augmented branch");
                 let aug = Pair { left: tb.aug_left.as_ref().ok_or_else(missing)?, right: tb.aug_right.as_ref().ok_or_else(missing)? };
                 // the batch's disparity is the teacher's proxy when the stage has one (never GT)
-                let teacher = cfg.teacher.as_ref().and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
+                let teacher = cfg.teacher.as_ref().filter(|t| t.enabled).and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
                 let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, &mut rng)?;
                 record.insert("valid_fraction".into(), out.valid_fraction);
                 (out.objective, Some(out.new_keys))
