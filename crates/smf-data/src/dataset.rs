@@ -19,6 +19,14 @@ pub trait Dataset: Send + Sync {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// The `len()` sample indices of one epoch, before the loader shuffles and shards them:
+    /// each index once by default. A weighted [`ConcatDataset`] draws its parts in proportion to
+    /// their weights here, so an index may repeat or be left out of an epoch; `seed` is the
+    /// loader's, so the draw is the same on every rank and for any worker count.
+    fn epoch_indices(&self, epoch: u64, seed: u64) -> Vec<usize> {
+        let _ = (epoch, seed);
+        (0..self.len()).collect()
+    }
 }
 
 /// How a non-occlusion mask is stored.
@@ -146,17 +154,60 @@ impl Dataset for FileDataset {
     }
 }
 
-/// Samples of several datasets in sequence (e.g. KITTI 2012 + 2015 for fine-tuning).
+/// Samples of several datasets in sequence (e.g. KITTI 2012 + 2015 for fine-tuning, §4.1), with
+/// optional sampling weights.
+///
+/// Unweighted, an epoch visits every sample of every part once (each part's share is its size).
+/// With weights `w`, an epoch still has `len()` = Σ sizes draws, and part `i` gets the share
+/// `w_i / Σ w` of them (largest-remainder rounding); within a part the draws go through seeded
+/// permutations of it, so a part drawn less than its size sees a different subset each epoch and
+/// one drawn more sees every sample before any repeats.
 pub struct ConcatDataset {
     name: String,
     parts: Vec<std::sync::Arc<dyn Dataset>>,
+    weights: Option<Vec<f64>>,
 }
 
 impl ConcatDataset {
     /// Concatenate `parts` in order.
     pub fn new(parts: Vec<std::sync::Arc<dyn Dataset>>) -> Self {
         let name = parts.iter().map(|p| p.name()).collect::<Vec<_>>().join("+");
-        Self { name, parts }
+        Self { name, parts, weights: None }
+    }
+
+    /// Concatenate `parts`, drawing part `i` with relative weight `weights[i]` each epoch. The
+    /// weights must be as many as the parts, finite, ≥ 0 and not all 0 (the error names `key`).
+    pub fn weighted(parts: Vec<std::sync::Arc<dyn Dataset>>, weights: Vec<f64>, key: &str) -> Result<Self> {
+        if weights.len() != parts.len() {
+            return Err(Error::invalid(key, format!("{} weights for {} datasets", weights.len(), parts.len())));
+        }
+        if weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || weights.iter().sum::<f64>() <= 0.0 {
+            return Err(Error::invalid(key, format!("weights must be finite, ≥ 0 and not all 0, got {weights:?}")));
+        }
+        if let Some(p) = parts.iter().find(|p| p.is_empty()) {
+            return Err(Error::invalid(key, format!("{} has no samples to draw", p.name())));
+        }
+        let mut cat = Self::new(parts);
+        cat.name = cat.parts.iter().zip(&weights).map(|(p, w)| format!("{}×{w}", p.name())).collect::<Vec<_>>().join("+");
+        cat.weights = Some(weights);
+        Ok(cat)
+    }
+
+    /// How many of an epoch's `len()` draws each part gets (its size when unweighted).
+    pub fn quotas(&self) -> Vec<usize> {
+        let sizes: Vec<usize> = self.parts.iter().map(|p| p.len()).collect();
+        let Some(weights) = &self.weights else { return sizes };
+        let (total, sum) = (sizes.iter().sum::<usize>(), weights.iter().sum::<f64>());
+        let exact: Vec<f64> = weights.iter().map(|w| total as f64 * w / sum).collect();
+        let mut quotas: Vec<usize> = exact.iter().map(|e| e.floor() as usize).collect();
+        let mut order: Vec<usize> = (0..exact.len()).collect();
+        // largest fractional part first; ties to the earlier part
+        order.sort_by(|&a, &b| (exact[b] - exact[b].floor()).total_cmp(&(exact[a] - exact[a].floor())).then(a.cmp(&b)));
+        let left = total - quotas.iter().sum::<usize>();
+        for &i in order.iter().take(left) {
+            quotas[i] += 1;
+        }
+        quotas
     }
 }
 
@@ -177,6 +228,28 @@ impl Dataset for ConcatDataset {
 
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn epoch_indices(&self, epoch: u64, seed: u64) -> Vec<usize> {
+        use rand::seq::SliceRandom;
+        let mut out = Vec::with_capacity(self.len());
+        let mut offset = 0;
+        for (i, (part, quota)) in self.parts.iter().zip(self.quotas()).enumerate() {
+            if self.weights.is_none() {
+                out.extend(part.epoch_indices(epoch, seed).into_iter().map(|j| offset + j));
+            } else {
+                let (mut taken, mut cycle) = (0usize, 0u64);
+                while taken < quota {
+                    let mut perm: Vec<usize> = (0..part.len()).collect();
+                    perm.shuffle(&mut crate::rng_for(seed, &[u64::MAX - 1, epoch, i as u64, cycle]));
+                    let want = (quota - taken).min(part.len());
+                    out.extend(perm.into_iter().take(want).map(|j| offset + j));
+                    (taken, cycle) = (taken + want, cycle + 1);
+                }
+            }
+            offset += part.len();
+        }
+        out
     }
 }
 

@@ -1,8 +1,9 @@
 //! A multi-threaded, deterministic loader: worker threads decode, crop and augment whole
 //! batches into plain buffers ([`Batch`]) sent over crossbeam channels; the consumer gets them
 //! in order. At most `prefetch` batches are in flight. Every random draw is keyed by
-//! (seed, epoch, sample index), so the batches are the same for any worker count; an epoch can
-//! start at any batch (exact resume) and is sharded by (rank, world_size).
+//! (seed, epoch, sample index) — plus the copy number when a weighted dataset draws a sample more
+//! than once in an epoch — so the batches are the same for any worker count; an epoch can start
+//! at any batch (exact resume) and is sharded by (rank, world_size).
 
 use crate::augment::{augment, crop_sample, AugmentConfig};
 use crate::batch::{Batch, Item};
@@ -139,24 +140,40 @@ impl Loader {
     }
 }
 
+/// A sample index of an epoch and how many times it came earlier in that epoch (0 unless a
+/// weighted dataset repeats it); the copy number keeps the crops of repeats apart.
+type Draw = (usize, u64);
+
 impl Context {
     fn epoch_order(&self, epoch: u64) -> Vec<usize> {
-        let mut all: Vec<usize> = (0..self.dataset.len()).collect();
+        self.epoch_draws(epoch).into_iter().map(|(i, _)| i).collect()
+    }
+
+    /// This rank's draws of `epoch`: the dataset's [`Dataset::epoch_indices`] (each index once
+    /// unless it is weighted), shuffled, then every `world_size`-th from `rank`.
+    fn epoch_draws(&self, epoch: u64) -> Vec<Draw> {
+        let mut all = self.dataset.epoch_indices(epoch, self.cfg.seed);
         if self.cfg.shuffle {
             all.shuffle(&mut rng_for(self.cfg.seed, &[u64::MAX, epoch]));
         }
+        let mut seen = std::collections::HashMap::<usize, u64>::new();
+        let draws = all.into_iter().map(|i| {
+            let copy = seen.entry(i).or_default();
+            *copy += 1;
+            (i, *copy - 1)
+        });
         let per_rank = self.dataset.len() / self.cfg.world_size;
-        all.into_iter().skip(self.cfg.rank).step_by(self.cfg.world_size).take(per_rank).collect()
+        draws.skip(self.cfg.rank).step_by(self.cfg.world_size).take(per_rank).collect()
     }
 
-    fn load(&self, epoch: u64, index: usize, samples: &[usize]) -> Result<Batch> {
+    fn load(&self, epoch: u64, index: usize, samples: &[Draw]) -> Result<Batch> {
         let step = epoch * self.batches_per_epoch as u64 + index as u64;
         let alpha = (self.alpha)(step);
         let crop = self.cfg.crop.map(|[h, w]| (h, w));
         let mut items = Vec::with_capacity(samples.len());
-        for &i in samples {
+        for &(i, copy) in samples {
             let sample = self.dataset.get(i)?;
-            let mut rng = rng_for(self.cfg.seed, &[epoch, i as u64]);
+            let mut rng = if copy == 0 { rng_for(self.cfg.seed, &[epoch, i as u64]) } else { rng_for(self.cfg.seed, &[epoch, i as u64, copy]) };
             let item = match &self.augment {
                 Some(a) => {
                     let pair = augment(&sample, crop, alpha, a, &mut rng)?;
@@ -173,7 +190,7 @@ impl Context {
     }
 
     /// `load` with panics turned into errors, so a bad sample never stops the loader.
-    fn load_caught(&self, epoch: u64, index: usize, samples: &[usize]) -> Result<Batch> {
+    fn load_caught(&self, epoch: u64, index: usize, samples: &[Draw]) -> Result<Batch> {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.load(epoch, index, samples))).unwrap_or_else(|p| {
             let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
             Err(Error::invalid(format!("{} batch {index} of epoch {epoch}", self.dataset.name()), format!("loading panicked: {msg}")))
@@ -183,14 +200,14 @@ impl Context {
 
 struct Job {
     index: usize,
-    samples: Vec<usize>,
+    samples: Vec<Draw>,
 }
 
 /// The batches of one epoch, in order. Dropping it stops its workers.
 pub struct EpochIter {
     ctx: Arc<Context>,
     epoch: u64,
-    order: Vec<usize>,
+    order: Vec<Draw>,
     jobs: Option<Sender<Job>>,
     results: Option<Receiver<(usize, Result<Batch>)>>,
     workers: Vec<JoinHandle<()>>,
@@ -201,7 +218,7 @@ pub struct EpochIter {
 
 impl EpochIter {
     fn new(ctx: Arc<Context>, start: Position) -> Self {
-        let order = ctx.epoch_order(start.epoch);
+        let order = ctx.epoch_draws(start.epoch);
         let mut it = Self { epoch: start.epoch, order, jobs: None, results: None, workers: vec![], pending: BTreeMap::new(), next: start.batch, dispatched: start.batch, ctx };
         if it.ctx.cfg.workers > 0 && it.next < it.end() {
             let (job_tx, job_rx) = unbounded::<Job>();
@@ -230,9 +247,10 @@ impl EpochIter {
         self.ctx.batches_per_epoch
     }
 
-    fn samples_of(&self, index: usize) -> Vec<usize> {
+    fn samples_of(&self, index: usize) -> Vec<Draw> {
         let bs = self.ctx.cfg.batch_size;
-        self.order[index * bs..((index + 1) * bs).min(self.order.len())].to_vec()
+        let end = ((index + 1) * bs).min(self.order.len());
+        self.order[(index * bs).min(end)..end].to_vec()
     }
 
     fn dispatch(&mut self) {

@@ -6,7 +6,7 @@ use crate::kitti::{KittiVersion, Split};
 use crate::middlebury::Resolution;
 use crate::sceneflow::{Ft3dSplit, Pass, Subset};
 use crate::synthetic::{SyntheticConfig, SyntheticDataset};
-use crate::Dataset;
+use crate::{ConcatDataset, Dataset};
 use smf_core::{Error, Result};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -93,6 +93,16 @@ pub enum DataSpec {
         /// The folder.
         root: PathBuf,
     },
+    /// Several datasets as one ([`ConcatDataset`]): SceneFlow's three parts for pre-training,
+    /// KITTI 2012 + 2015 for fine-tuning (§4.1). In TOML, `kind = "concat"` and one
+    /// `[[<stage>.data.parts]]` table per dataset.
+    Concat {
+        /// The datasets, in order.
+        parts: Vec<DataSpec>,
+        /// Relative sampling weight of each part per epoch; without, each sample once per epoch.
+        #[serde(default)]
+        weights: Option<Vec<f64>>,
+    },
 }
 
 /// The names `smf eval --dataset` accepts.
@@ -134,7 +144,25 @@ impl DataSpec {
                 Arc::new(crate::drivingstereo::open(root, part)?)
             }
             Self::Folder { root } => Arc::new(crate::folder::open(root)?),
+            Self::Concat { parts, weights } => {
+                if parts.is_empty() {
+                    return Err(Error::invalid("data.parts", "a concat dataset needs at least one part"));
+                }
+                let opened = parts.iter().map(DataSpec::open).collect::<Result<Vec<_>>>()?;
+                match weights {
+                    None => Arc::new(ConcatDataset::new(opened)),
+                    Some(w) => Arc::new(ConcatDataset::weighted(opened, w.clone(), "data.weights")?),
+                }
+            }
         })
+    }
+
+    /// The specs this one reads: its parts for `concat` (recursively), else itself.
+    pub fn leaves(&self) -> Vec<&DataSpec> {
+        match self {
+            Self::Concat { parts, .. } => parts.iter().flat_map(DataSpec::leaves).collect(),
+            other => vec![other],
+        }
     }
 }
 
@@ -156,6 +184,46 @@ mod tests {
         assert!(err.to_string().contains("rot"), "{err}");
         let err = DataSpec::from_kind("kitty", "/x").unwrap_err().to_string();
         assert!(err.contains("kitty") && err.contains("kitti2015"), "{err}");
+    }
+
+    #[test]
+    fn a_concat_spec_parses_from_toml_and_opens_its_parts_with_weights() {
+        let text = r#"
+[data]
+kind = "concat"
+weights = [3.0, 1.0]
+[[data.parts]]
+kind = "synthetic"
+width = 64
+height = 32
+max_disparity = 16.0
+length = 6
+[[data.parts]]
+kind = "synthetic"
+width = 64
+height = 32
+max_disparity = 16.0
+length = 2
+seed = 9
+"#;
+        let w: Wrapper = smf_core::parse_toml(text, "t.toml").unwrap();
+        let DataSpec::Concat { parts, weights } = &w.data else { panic!("{:?}", w.data) };
+        assert_eq!((parts.len(), weights.as_deref()), (2, Some([3.0, 1.0].as_slice())));
+        assert_eq!(w.data.leaves().len(), 2);
+        let ds = w.data.open().unwrap();
+        assert_eq!(ds.len(), 8);
+        // 3:1 of 8 draws: 6 from the first part, 2 from the second
+        let idx = ds.epoch_indices(0, 0);
+        assert_eq!((idx.iter().filter(|i| **i < 6).count(), idx.iter().filter(|i| **i >= 6).count()), (6, 2));
+        // a typo inside a part and a weight count that does not match are errors naming them
+        let bad = text.replace("seed = 9", "sed = 9");
+        let err = smf_core::parse_toml::<Wrapper>(&bad, "t.toml").unwrap_err().to_string();
+        assert!(err.contains("sed"), "{err}");
+        let three = text.replace("[3.0, 1.0]", "[1.0, 1.0, 1.0]");
+        let err = smf_core::parse_toml::<Wrapper>(&three, "t.toml").unwrap().data.open().err().unwrap().to_string();
+        assert!(err.contains("data.weights") && err.contains("3 weights for 2"), "{err}");
+        let none = DataSpec::Concat { parts: vec![], weights: None }.open().err().unwrap().to_string();
+        assert!(none.contains("data.parts"), "{none}");
     }
 
     #[test]

@@ -160,3 +160,45 @@ fn tensors_match_the_buffers() {
     let err = l.epoch(Position::default()).next().unwrap().unwrap_err().to_string();
     assert!(err.contains("set a crop size"), "{err}");
 }
+
+/// A weighted concat (§4.1 data mixing): each epoch draws the parts by their weights through
+/// every rank, a part drawn less than its size sees other samples next epoch, one drawn more
+/// repeats samples with their own crops, and without weights nothing changes (each sample once).
+#[test]
+fn weighted_concat_draws_parts_by_weight_and_repeats_get_their_own_crops() {
+    use smf_data::ConcatDataset;
+    let (big, small) = (synthetic(12), {
+        let cfg = SyntheticConfig { width: 64, height: 40, min_disparity: 1.0, max_disparity: 12.0, objects: 3, slanted_fraction: 0.5, seed: 8, length: 4 };
+        Arc::new(SyntheticDataset::new(cfg).unwrap()) as Arc<dyn Dataset>
+    });
+    let plain = Arc::new(ConcatDataset::new(vec![big.clone(), small.clone()]));
+    let l = Loader::new(plain, LoaderConfig { batch_size: 1, ..loader_cfg(0) }, None).unwrap();
+    let mut order = l.epoch_order(0);
+    order.sort();
+    assert_eq!(order, (0..16).collect::<Vec<_>>(), "unweighted: each sample once");
+
+    // 1:1 over 16 draws: 8 of the 12 big samples, 8 draws of the 4 small ones (each twice)
+    let weighted = Arc::new(ConcatDataset::weighted(vec![big, small], vec![1.0, 1.0], "data.weights").unwrap());
+    assert_eq!(weighted.quotas(), vec![8, 8]);
+    let mut seen = vec![];
+    for rank in 0..2 {
+        let l = Loader::new(weighted.clone(), LoaderConfig { batch_size: 1, rank, world_size: 2, ..loader_cfg(0) }, None).unwrap();
+        let batches = collect(&l, Position::default());
+        seen.extend(batches.iter().map(|b| (b.samples[0], b.crops[0])));
+    }
+    assert_eq!(seen.len(), 16);
+    assert_eq!(seen.iter().filter(|(i, _)| *i >= 12).count(), 8);
+    for i in 12..16 {
+        let crops: Vec<_> = seen.iter().filter(|(j, _)| *j == i).map(|(_, c)| *c).collect();
+        assert_eq!(crops.len(), 2, "sample {i} twice");
+        assert_ne!(crops[0], crops[1], "sample {i}: a repeat is cropped anew");
+    }
+    let big_in = |epoch| {
+        let mut v: Vec<usize> = weighted.epoch_indices(epoch, 21).into_iter().filter(|i| *i < 12).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(big_in(0).len(), 8);
+    assert_ne!(big_in(0), big_in(1), "the under-drawn part shows another subset next epoch");
+    assert!(ConcatDataset::weighted(vec![synthetic(3)], vec![-1.0], "finetune.data.weights").err().unwrap().to_string().contains("finetune.data.weights"));
+}
