@@ -5,8 +5,11 @@
 //! `L = −log( exp(Q_p·K⁺/τ) / (exp(Q_p·K⁺/τ) + Σ_{K⁻} exp(Q_p·K⁻/τ)) )`
 //!
 //! - K⁺ = K_{p+Δp}, Δp a random integer offset in `[−r, r]²` (r = 1);
-//! - K⁻ = N = 60 in-image keys at offsets with `min_offset ≤ |o_x|, |o_y| ≤ (window − 1)/2` (the
-//!   50×50 window; both axes shifted, as in FCStereo's sampler), plus the K = 6000 keys of the queue.
+//! - K⁻ = N = 60 in-image keys drawn uniformly from the 50×50 window around p (`|o_x|, |o_y| ≤
+//!   (window − 1)/2`) minus the square of "matching" offsets `max(|o_x|, |o_y|) < min_offset` —
+//!   the paper's "non-matching points with large offsets … within a window size 50×50". Offsets on
+//!   p's own row or column (`o_y = 0` or `o_x = 0`) are as eligible as any other; plus the K = 6000
+//!   keys of the queue.
 //!
 //! Features are L2-normalised (as in MoCo; τ = 0.07 presumes unit vectors). Keys and the queue are
 //! detached: gradients reach the queries only. Anchors are a random subset of pixels per image; the
@@ -31,8 +34,8 @@ pub struct ContrastiveConfig {
     pub queue_size: usize,
     /// Side of the square window the in-image negatives come from (paper: 50).
     pub negative_window: i64,
-    /// Smallest |offset| of an in-image negative on each axis (FCStereo: 1; 2 keeps negatives off the
-    /// positive's ±1 neighbourhood).
+    /// Smallest Chebyshev distance `max(|o_x|, |o_y|)` of an in-image negative from the anchor (2
+    /// keeps negatives off the positive's ±1 neighbourhood, §3.3 "non-matching points").
     pub negative_min_offset: i64,
     /// r: the positive's offset Δp lies in `[−r, r]²` (paper: 1).
     pub positive_radius: i64,
@@ -76,16 +79,45 @@ pub struct PixelSamples {
     pub per_image: usize,
 }
 
-/// Uniform pick among the coordinates `t ∈ [0, n)` with `lo ≤ |t − p| ≤ hi` (non-empty: `n ≥ 2·lo`).
-fn far_coordinate(rng: &mut impl Rng, p: i64, n: i64, lo: i64, hi: i64) -> i64 {
-    let below = (p - lo).min(n - 1) - (p - hi).max(0) + 1; // t in [p−hi, p−lo] ∩ [0, n)
-    let above = (p + hi).min(n - 1) - (p + lo).max(0) + 1; // t in [p+lo, p+hi] ∩ [0, n)
-    let (below, above) = (below.max(0), above.max(0));
-    let u = rng.gen_range(0..below + above);
+/// The coordinates `t ∈ [0, n)` with `|t − p| ≤ hi`, as an inclusive range.
+fn window(p: i64, n: i64, hi: i64) -> (i64, i64) {
+    ((p - hi).max(0), (p + hi).min(n - 1))
+}
+
+/// How many coordinates `t ∈ [0, n)` have `lo ≤ |t − p| ≤ hi`.
+fn far_count(p: i64, n: i64, lo: i64, hi: i64) -> i64 {
+    let below = ((p - lo).min(n - 1) - (p - hi).max(0) + 1).max(0); // t in [p−hi, p−lo] ∩ [0, n)
+    let above = ((p + hi).min(n - 1) - (p + lo).max(0) + 1).max(0); // t in [p+lo, p+hi] ∩ [0, n)
+    below + above
+}
+
+/// The `u`-th (ascending, `u < far_count`) coordinate `t ∈ [0, n)` with `lo ≤ |t − p| ≤ hi`.
+fn far_coordinate(u: i64, p: i64, n: i64, lo: i64, hi: i64) -> i64 {
+    let below = ((p - lo).min(n - 1) - (p - hi).max(0) + 1).max(0);
     if u < below {
         (p - hi).max(0) + u
     } else {
         (p + lo).max(0) + (u - below)
+    }
+}
+
+/// A uniform draw from the in-image window offsets of `(y, x)` that do not match it:
+/// `max(|ny − y|, |nx − x|) ≥ lo` and both `≤ hi` (non-empty by [`check_sampling`]). The set is
+/// split into the rows far from `y` (any column of the window) and the rows near `y` (only the
+/// columns far from `x`), so one integer draw picks a point exactly uniformly.
+fn negative_offset(rng: &mut impl Rng, (y, x): (i64, i64), (h, w): (i64, i64), lo: i64, hi: i64) -> (i64, i64) {
+    let (x0, x1) = window(x, w, hi);
+    let cols = x1 - x0 + 1;
+    let far_rows = far_count(y, h, lo, hi);
+    let (near0, near1) = ((y - lo + 1).max(0), (y + lo - 1).min(h - 1));
+    let far_cols = far_count(x, w, lo, hi);
+    let (a, b) = (far_rows * cols, (near1 - near0 + 1).max(0) * far_cols);
+    let u = rng.gen_range(0..a + b);
+    if u < a {
+        (far_coordinate(u / cols, y, h, lo, hi), x0 + u % cols)
+    } else {
+        let v = u - a;
+        (near0 + v / far_cols, far_coordinate(v % far_cols, x, w, lo, hi))
     }
 }
 
@@ -95,8 +127,9 @@ fn check_sampling(h: i64, w: i64, cfg: &ContrastiveConfig) -> Result<()> {
     if lo < 1 || hi < lo || cfg.positive_radius < 0 {
         return Err(Error::invalid("contrastive config", format!("needs 1 ≤ negative_min_offset ({lo}) ≤ (negative_window − 1)/2 ({hi}) and positive_radius ≥ 0")));
     }
-    if h < 2 * lo || w < 2 * lo {
-        return Err(Error::invalid("contrastive features", format!("a {h}×{w} map is too small for negatives at offsets ≥ {lo}: needs ≥ {}×{}", 2 * lo, 2 * lo)));
+    // Every pixel has a point at distance ≥ lo on an axis of length n iff n ≥ 2·lo.
+    if h < 2 * lo && w < 2 * lo {
+        return Err(Error::invalid("contrastive features", format!("a {h}×{w} map is too small for negatives at offsets ≥ {lo}: needs a side ≥ {}", 2 * lo)));
     }
     Ok(())
 }
@@ -120,8 +153,7 @@ pub fn sample_pixels(b: i64, h: i64, w: i64, cfg: &ContrastiveConfig, rng: &mut 
             let px = (x + rng.gen_range(-r..=r)).clamp(0, w - 1);
             positives.push(base + py * w + px);
             for _ in 0..n {
-                let ny = far_coordinate(rng, y, h, lo, hi);
-                let nx = far_coordinate(rng, x, w, lo, hi);
+                let (ny, nx) = negative_offset(rng, (y, x), (h, w), lo, hi);
                 negatives.push(base + ny * w + nx);
             }
         }
@@ -276,11 +308,78 @@ mod tests {
             for &ni in &n[m * 60..(m + 1) * 60] {
                 let (nb, ny, nx) = split(ni);
                 assert_eq!(nb, ab);
-                assert!((2..=24).contains(&(ny - ay).abs()) && (2..=24).contains(&(nx - ax).abs()), "{ay},{ax} -> {ny},{nx}");
+                let (dy, dx) = ((ny - ay).abs(), (nx - ax).abs());
+                assert!(dy.max(dx) >= 2 && dy <= 24 && dx <= 24, "{ay},{ax} -> {ny},{nx}");
             }
         }
-        let err = sample_pixels(1, 3, 40, &cfg, &mut ChaCha8Rng::seed_from_u64(0)).unwrap_err().to_string();
-        assert!(err.contains("3×40"), "{err}");
+        // a map with one long side is enough (the middle row's negatives lie along it)
+        let thin = sample_pixels(1, 3, 40, &cfg, &mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+        let n: Vec<i64> = Vec::try_from(thin.negatives.flatten(0, -1)).unwrap();
+        let a: Vec<i64> = Vec::try_from(&thin.anchors).unwrap();
+        for (m, &ai) in a.iter().enumerate() {
+            let far = |ni: i64| (ni / 40 - ai / 40).abs().max((ni % 40 - ai % 40).abs()) >= 2;
+            assert!(n[m * 60..(m + 1) * 60].iter().all(|&ni| far(ni) && (ai / 40 != 1 || (ni % 40 - ai % 40).abs() >= 2)));
+        }
+        let err = sample_pixels(1, 3, 3, &cfg, &mut ChaCha8Rng::seed_from_u64(0)).unwrap_err().to_string();
+        assert!(err.contains("3×3"), "{err}");
+    }
+
+    /// §3.3: negatives are the non-matching points of the 50×50 window, so offsets on the anchor's
+    /// own row or column are drawn as often as any other (the old sampler never drew them), and the
+    /// draw is uniform over the window minus the 3×3 matching square.
+    #[test]
+    fn negatives_cover_the_anchors_row_and_column_uniformly() {
+        let cfg = ContrastiveConfig { anchors_per_image: 0, in_image_negatives: 400, ..Default::default() };
+        let (h, w) = (60i64, 60i64);
+        let s = sample_pixels(1, h, w, &cfg, &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+        let a: Vec<i64> = Vec::try_from(&s.anchors).unwrap();
+        let n: Vec<i64> = Vec::try_from(s.negatives.flatten(0, -1)).unwrap();
+        let center = a.iter().position(|&i| i == 30 * w + 30).unwrap();
+        let mut hist = std::collections::HashMap::<(i64, i64), usize>::new();
+        let (mut same_row, mut same_col, mut total) = (0usize, 0usize, 0usize);
+        for (m, &ai) in a.iter().enumerate() {
+            let (ay, ax) = (ai / w, ai % w);
+            for &ni in &n[m * 400..(m + 1) * 400] {
+                let (dy, dx) = (ni / w - ay, ni % w - ax);
+                same_row += usize::from(dy == 0);
+                same_col += usize::from(dx == 0);
+                total += 1;
+                if m == center {
+                    *hist.entry((dy, dx)).or_default() += 1;
+                }
+            }
+        }
+        // interior anchors: 46 of the 2392 eligible offsets share the row, 46 the column (1.92 % each)
+        let (row, col) = (same_row as f64 / total as f64, same_col as f64 / total as f64);
+        assert!(row > 0.012 && col > 0.012, "same-row {row:.4}, same-column {col:.4}");
+        assert!(hist.keys().all(|&(dy, dx)| dy.abs().max(dx.abs()) >= 2 && dy.abs() <= 24 && dx.abs() <= 24));
+        assert!(hist.keys().any(|&(dy, _)| dy == 0) && hist.keys().any(|&(_, dx)| dx == 0), "centre anchor: {hist:?}");
+    }
+
+    #[test]
+    fn the_negative_draw_is_exactly_uniform_over_its_set() {
+        // enumerate every u of a small clipped window and compare with the set by definition
+        for &(y, x, h, w) in &[(0i64, 0i64, 5i64, 7i64), (2, 3, 5, 7), (4, 6, 5, 7), (1, 1, 3, 40)] {
+            let (lo, hi) = (2i64, 3i64);
+            let mut want: Vec<(i64, i64)> = Vec::new();
+            for ny in 0..h {
+                for nx in 0..w {
+                    let (dy, dx) = ((ny - y).abs(), (nx - x).abs());
+                    if dy <= hi && dx <= hi && dy.max(dx) >= lo {
+                        want.push((ny, nx));
+                    }
+                }
+            }
+            let mut got = std::collections::BTreeMap::<(i64, i64), usize>::new();
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            let draws = 200 * want.len();
+            for _ in 0..draws {
+                *got.entry(negative_offset(&mut rng, (y, x), (h, w), lo, hi)).or_default() += 1;
+            }
+            want.sort();
+            assert_eq!(got.keys().copied().collect::<Vec<_>>(), want, "support at ({y},{x}) in {h}×{w}");
+            assert!(got.values().all(|&c| (120..=280).contains(&c)), "{got:?}");
+        }
     }
 
     #[test]
