@@ -43,9 +43,28 @@ pub struct StageConfig {
     /// Log to JSONL every this many steps.
     #[serde(default = "one")]
     pub log_every: u64,
-    /// Fine-tuning: steps over which the occlusion ratio α grows from 0 to its maximum (§3.4).
-    #[serde(default)]
-    pub occlusion_ramp_steps: u64,
+    /// Fine-tuning: steps over which the occlusion ratio α grows linearly from 0 to its maximum
+    /// (§3.4 curriculum). Unset: the first learning-rate phase (see [`StageConfig::occlusion_ramp`]);
+    /// `0`: α at its maximum from the first step (no curriculum).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub occlusion_ramp_steps: Option<u64>,
+}
+
+impl StageConfig {
+    /// The α ramp length in steps. The paper grows α "from 0 to 0.15" by curriculum without a
+    /// length (§3.4); unset, we end the ramp where the first learning-rate phase ends (the first
+    /// milestone: 40 of the 200 fine-tuning epochs, §4.1), or with the stage when there is none.
+    pub fn occlusion_ramp(&self) -> u64 {
+        self.occlusion_ramp_steps.unwrap_or_else(|| self.schedule.milestones.first().map_or(self.steps, |m| m.0))
+    }
+
+    /// The curriculum's progress (0 → 1) at optimiser step `step`.
+    pub fn occlusion_progress(&self, step: u64) -> f64 {
+        match self.occlusion_ramp() {
+            0 => 1.0,
+            ramp => (step as f64 / ramp as f64).min(1.0),
+        }
+    }
 }
 
 fn yes() -> bool {
@@ -239,6 +258,25 @@ mod tests {
             n += 1;
         }
         assert!(n >= 2);
+    }
+
+    /// §3.4: a stage without `occlusion_ramp_steps` still ramps α (it used to read 0 and jump to
+    /// the maximum after one step); an explicit value wins, and 0 switches the curriculum off.
+    #[test]
+    fn a_missing_occlusion_ramp_defaults_to_the_first_learning_rate_phase() {
+        let stage = |extra: &str| {
+            let text = format!("steps = 100\nbatch_size = 1\ncrop = [64, 64]\nschedule = {{ lr = 1e-4, milestones = [[20, 1e-5]] }}\n{extra}\n[data]\nkind = \"folder\"\nroot = \"/p\"\n");
+            smf_core::parse_toml::<StageConfig>(&text, "stage.toml").unwrap()
+        };
+        let s = stage("");
+        assert_eq!((s.occlusion_ramp_steps, s.occlusion_ramp()), (None, 20));
+        assert_eq!((s.occlusion_progress(0), s.occlusion_progress(5), s.occlusion_progress(40)), (0.0, 0.25, 1.0));
+        let s = stage("occlusion_ramp_steps = 50");
+        assert_eq!((s.occlusion_ramp(), s.occlusion_progress(25)), (50, 0.5));
+        assert_eq!(stage("occlusion_ramp_steps = 0").occlusion_progress(0), 1.0);
+        let mut s = stage("");
+        s.schedule.milestones.clear();
+        assert_eq!((s.occlusion_ramp(), s.occlusion_progress(50)), (100, 0.5));
     }
 
     #[test]

@@ -212,8 +212,8 @@ impl Trainer {
         };
         let augment = (stage == Stage::Finetune).then(|| self.cfg.augment.clone());
         let loader = Loader::new(data, lc, augment)?;
-        let (aug, ramp) = (self.cfg.augment.clone(), cfg.occlusion_ramp_steps.max(1) as f64);
-        Ok(loader.with_occlusion_schedule(move |step| aug.occlusion_ratio(step as f64 / ramp)))
+        let (aug, stage) = (self.cfg.augment.clone(), cfg.clone());
+        Ok(loader.with_occlusion_schedule(move |step| aug.occlusion_ratio(stage.occlusion_progress(step))))
     }
 
     fn queue(&self) -> Result<KeyQueue> {
