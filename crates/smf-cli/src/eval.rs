@@ -8,6 +8,7 @@ use crate::model::{self, ModelArgs};
 use crate::pairs::{self, SplitArg};
 use anyhow::{bail, Context, Result};
 use smf_data::metrics::{booster, evaluate_map, kitti, EvalOptions, KittiMetrics, Metrics};
+use smf_data::spec::EvalPreset;
 use smf_data::{DisparityMap, StereoSample};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -15,9 +16,15 @@ use std::path::PathBuf;
 /// Arguments of `smf eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// kitti2015, kitti2012, middlebury, middeval3, eth3d, booster, drivingstereo or sceneflow.
+    /// kitti2015, kitti2012, middlebury, middeval3, eth3d, booster, drivingstereo or sceneflow
+    /// (optional with --preset).
+    #[arg(long, required_unless_present = "preset")]
+    pub dataset: Option<String>,
+    /// The paper's evaluation setting (§4): `middlebury` (MiddEval3 trainingH, max disparity 320),
+    /// `eth3d` (max disparity 64), or a preset TOML file; sets --dataset and, unless given,
+    /// --max-disp.
     #[arg(long)]
-    pub dataset: String,
+    pub preset: Option<String>,
     /// The dataset's root folder.
     #[arg(long)]
     pub root: PathBuf,
@@ -224,12 +231,33 @@ fn csv_line(name: &str, protocol: Protocol, rows: &[Row]) -> String {
     line
 }
 
+/// The dataset kind and network settings of `a` after its `--preset`: the preset's dataset
+/// (a different `--dataset` is an error) and its maximum disparity unless `--max-disp` is given.
+pub fn apply_preset(a: &EvalArgs) -> Result<(String, ModelArgs)> {
+    let mut model = a.model.clone();
+    let Some(name) = &a.preset else {
+        let kind = a.dataset.clone().context("--dataset or --preset is required")?;
+        if let (Some(p), None) = (EvalPreset::for_kind(&kind), model.max_disp) {
+            eprintln!("note: the paper evaluates {kind} with {} (--preset {kind})", p.about);
+        }
+        return Ok((kind, model));
+    };
+    let preset = EvalPreset::resolve(name)?;
+    if let Some(d) = a.dataset.as_ref().filter(|d| **d != preset.dataset) {
+        bail!("--dataset {d} disagrees with --preset {name}, which evaluates {}", preset.dataset);
+    }
+    model.max_disp = model.max_disp.or(Some(preset.max_disp));
+    eprintln!("preset {name}: {}", preset.about);
+    Ok((preset.dataset, model))
+}
+
 /// Run `smf eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
-    let protocol = Protocol::of(&a.dataset)?;
-    let ds = pairs::open_dataset(&a.dataset, &a.root, a.split)?;
+    let (kind, model_args) = apply_preset(&a)?;
+    let protocol = Protocol::of(&kind)?;
+    let ds = pairs::open_dataset(&kind, &a.root, a.split)?;
     let n = a.max_images.map_or(ds.len(), |m| m.min(ds.len()));
-    let predictor = model::predictor(&a.model)?;
+    let predictor = model::predictor(&model_args)?;
     let (mut total, mut lines) = (Vec::new(), Vec::new());
     for i in 0..n {
         let s = ds.get(i).with_context(|| format!("reading pair {}/{} ({})", i + 1, ds.len(), ds.name()))?;
@@ -250,7 +278,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let text = lines.join("\n") + "\n";
         smf_core::fs::atomic_write(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
     }
-    print!("{}", table(&format!("{} ({n} images, {})", ds.name(), predictor.config().name), protocol, &total));
+    let cfg = predictor.config();
+    print!("{}", table(&format!("{} ({n} images, {}, max disparity {})", ds.name(), cfg.name, cfg.cost.maxdisp), protocol, &total));
     Ok(())
 }
 
@@ -259,6 +288,7 @@ mod tests {
     use super::*;
     use smf_data::formats::{read_disparity, read_image};
     use smf_data::metrics::BoosterMetrics;
+    use crate::model::config;
     use smf_data::{Crop, Plane};
 
     /// A Motorcycle crop with GT, a nonocc mask (x < 60), objects (nearer than the median) and materials (by
@@ -345,6 +375,31 @@ mod tests {
         let mut no_gt = s.clone();
         no_gt.disparity = None;
         assert!(rows(Protocol::Middlebury, &no_gt, &pred).unwrap_err().to_string().contains("no ground truth"));
+    }
+
+    /// §4: `--preset middlebury` evaluates MiddEval3 at max disparity 320 and `--preset eth3d`
+    /// at 64 (a `--max-disp` still wins; a conflicting `--dataset` is an error).
+    #[test]
+    fn presets_set_the_dataset_and_the_papers_max_disparity() {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            eval: EvalArgs,
+        }
+        let args = |extra: &[&str]| Cli::try_parse_from([&["smf", "--root", "/r"][..], extra].concat()).map(|c| c.eval);
+        let (kind, m) = apply_preset(&args(&["--preset", "middlebury"]).unwrap()).unwrap();
+        assert_eq!((kind.as_str(), m.max_disp), ("middeval3", Some(320)));
+        let (kind, m) = apply_preset(&args(&["--preset", "eth3d"]).unwrap()).unwrap();
+        assert_eq!((kind.as_str(), m.max_disp), ("eth3d", Some(64)));
+        let (_, m) = apply_preset(&args(&["--preset", "eth3d", "--max-disp", "96"]).unwrap()).unwrap();
+        assert_eq!(m.max_disp, Some(96));
+        let (kind, m) = apply_preset(&args(&["--dataset", "eth3d"]).unwrap()).unwrap();
+        assert_eq!((kind.as_str(), m.max_disp), ("eth3d", None));
+        let err = apply_preset(&args(&["--preset", "eth3d", "--dataset", "kitti2015"]).unwrap()).unwrap_err().to_string();
+        assert!(err.contains("disagrees"), "{err}");
+        assert!(args(&[]).is_err(), "--dataset or --preset is required");
+        assert_eq!(config("tiny", m.max_disp.or(Some(64))).unwrap().cost.maxdisp, 64);
     }
 
     #[test]

@@ -109,3 +109,21 @@ fn kitti2015_eval_prints_bg_fg_all_on_noc_and_all_equal_to_the_library() {
     }
     assert!(stdout.contains("D1-bg") && stdout.contains("D1-fg") && stdout.contains("D1-all"), "{stdout}");
 }
+
+/// §4: `smf eval --preset eth3d` reads the ETH3D two-view layout and runs the network at the
+/// paper's maximum disparity 64 (the title line says which), whatever the network's default.
+#[test]
+fn the_eth3d_preset_evaluates_at_max_disparity_64() {
+    let pair = small_pair();
+    let scene = scratch().join("eth3d/two_view_training/delivery_area_1l");
+    std::fs::create_dir_all(&scene).unwrap();
+    for (src, dst) in [(&pair.left, "im0.png"), (&pair.right, "im1.png"), (&pair.gt, "disp0GT.pfm")] {
+        std::fs::copy(src, scene.join(dst)).unwrap();
+    }
+    let root = scratch().join("eth3d");
+    let (stdout, stderr) = ok(&["eval", "--preset", "eth3d", "--root", s(&root), "--checkpoint", s(&checkpoints().plain)]);
+    let title = stdout.lines().next().unwrap_or_default();
+    assert!(title.starts_with("eth3d/two_view_training (1 images") && title.contains("max disparity 64"), "{stdout}");
+    assert!(stderr.contains("preset eth3d"), "{stderr}");
+    assert!(stdout.contains("bad1.0"), "{stdout}");
+}

@@ -166,6 +166,50 @@ impl DataSpec {
     }
 }
 
+/// An evaluation preset (`smf eval --preset`): a dataset kind and the maximum disparity the
+/// paper evaluates it with (§4: Middlebury at 320, ETH3D at 64). Built-in ones are
+/// `configs/eval/<name>.toml`; a path to such a file works too.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalPreset {
+    /// What the preset reproduces (printed by `smf eval`).
+    pub about: String,
+    /// The dataset kind (one of [`KINDS`]; options at [`DataSpec::from_kind`]'s defaults).
+    pub dataset: String,
+    /// Largest disparity the network searches (px).
+    pub max_disp: i64,
+}
+
+/// The built-in evaluation presets: `(name, TOML)`.
+pub const EVAL_PRESETS: [(&str, &str); 2] =
+    [("middlebury", include_str!("../../../configs/eval/middlebury.toml")), ("eth3d", include_str!("../../../configs/eval/eth3d.toml"))];
+
+impl EvalPreset {
+    /// The built-in preset `name`, or the preset file at that path (errors name it).
+    pub fn resolve(name: &str) -> Result<Self> {
+        let preset: Self = match EVAL_PRESETS.iter().find(|(n, _)| *n == name) {
+            Some((n, text)) => smf_core::parse_toml(text, format!("configs/eval/{n}.toml"))?,
+            None if std::path::Path::new(name).is_file() => smf_core::load_toml(name)?,
+            None => {
+                let names: Vec<&str> = EVAL_PRESETS.iter().map(|p| p.0).collect();
+                return Err(Error::invalid("--preset", format!("{name:?} is neither a preset ({}) nor a file", names.join(", "))));
+            }
+        };
+        if !KINDS.contains(&preset.dataset.as_str()) || preset.dataset == "synthetic" {
+            return Err(Error::invalid(format!("preset {name} dataset"), format!("unknown kind {:?}; expected one of {}", preset.dataset, KINDS[1..].join(", "))));
+        }
+        if preset.max_disp < 1 {
+            return Err(Error::invalid(format!("preset {name} max_disp"), format!("must be ≥ 1, got {}", preset.max_disp)));
+        }
+        Ok(preset)
+    }
+
+    /// The built-in preset for a dataset kind, if the paper gives one.
+    pub fn for_kind(kind: &str) -> Option<Self> {
+        EVAL_PRESETS.iter().map(|(n, _)| Self::resolve(n)).filter_map(Result::ok).find(|p| p.dataset == kind)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,6 +268,25 @@ seed = 9
         assert!(err.contains("data.weights") && err.contains("3 weights for 2"), "{err}");
         let none = DataSpec::Concat { parts: vec![], weights: None }.open().err().unwrap().to_string();
         assert!(none.contains("data.parts"), "{none}");
+    }
+
+    /// §4: Middlebury is evaluated at half resolution with maximum disparity 320, ETH3D at 64.
+    #[test]
+    fn the_eval_presets_carry_the_papers_maximum_disparities() {
+        let m = EvalPreset::resolve("middlebury").unwrap();
+        assert_eq!((m.dataset.as_str(), m.max_disp), ("middeval3", 320));
+        assert_eq!(DataSpec::from_kind(&m.dataset, "/m").unwrap(), DataSpec::Middeval3 { root: "/m".into(), resolution: Resolution::H, split: Split::Training });
+        let e = EvalPreset::resolve("eth3d").unwrap();
+        assert_eq!((e.dataset.as_str(), e.max_disp), ("eth3d", 64));
+        assert_eq!(EvalPreset::for_kind("eth3d"), Some(e));
+        assert_eq!(EvalPreset::for_kind("kitti2015"), None);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("mine.toml");
+        std::fs::write(&p, "about = \"x\"\ndataset = \"kitti2015\"\nmax_disp = 192\nmaxdisp = 1\n").unwrap();
+        let err = EvalPreset::resolve(p.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("maxdisp") && err.contains("mine.toml"), "{err}");
+        let err = EvalPreset::resolve("midlebury").unwrap_err().to_string();
+        assert!(err.contains("midlebury") && err.contains("eth3d"), "{err}");
     }
 
     #[test]
