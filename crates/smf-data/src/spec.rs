@@ -100,7 +100,7 @@ pub enum DataSpec {
         /// The datasets, in order.
         parts: Vec<DataSpec>,
         /// Relative sampling weight of each part per epoch; without, each sample once per epoch.
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         weights: Option<Vec<f64>>,
     },
 }

@@ -108,4 +108,10 @@ fn the_paper_config_has_the_papers_data_crops_batch_schedule_and_losses() {
     assert_eq!((c.in_image_negatives, c.queue_size, c.temperature, c.negative_window, c.momentum, c.positive_radius), (60, 6000, 0.07, 50, 0.999, 1));
     assert_eq!((l.photometric.alpha, l.disparity_difference.tau_warp), (0.85, 3.0));
     assert_eq!(cfg.augment.max_occlusion_ratio, 0.15);
+
+    // the run folder and checkpoints store the config as TOML: concat specs survive the round trip
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("stored.toml");
+    std::fs::write(&copy, cfg.to_toml().unwrap()).unwrap();
+    assert_eq!(TrainConfig::load(Some(&copy)).unwrap(), cfg);
 }
