@@ -4,7 +4,7 @@
 //! safetensors of the network's variables, or an official PyTorch `.pth`/`.tar` (CFNet).
 
 use anyhow::{bail, Context, Result};
-use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
+use smf_core::checkpoint::{Checkpoint, RenameRules};
 use smf_data::{DisparityMap, Image};
 use smf_stereo::{Predictor, StereoConfig};
 use std::path::{Path, PathBuf};
@@ -26,7 +26,22 @@ pub struct ModelArgs {
     /// cpu, cuda, cuda:N or auto (the first GPU when there is one).
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// Run the network on the pair resized by this factor (0 < s ≤ 1) and scale the disparity
+    /// back. Default: 1, or — when --max-disp exceeds the disparity range the checkpoint was
+    /// trained on — that range divided by --max-disp, so large disparities stay inside it.
+    #[arg(long)]
+    pub scale: Option<f64>,
+    /// Memory budget in GiB: a pair whose estimated need is larger is refused before the network
+    /// runs; default: what the machine (and `ulimit -v`) leaves on CPU, no check on a GPU; 0 = no check.
+    #[arg(long)]
+    pub max_memory: Option<f64>,
 }
+
+/// The smallest image side (px) the network gives a meaningful disparity for: its coarsest
+/// level is 1/32 of the input, and the cost volume needs at least two cells of it across.
+pub const MIN_SIDE: usize = 64;
+/// The largest `--max-disp` accepted before any image is seen.
+pub const MAX_DISP_LIMIT: i64 = 1 << 14;
 
 /// What loading a checkpoint did: source keys renamed and dropped, tensors loaded.
 #[derive(Debug, Default)]
@@ -43,8 +58,8 @@ pub struct LoadSummary {
 pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     let mut cfg = StereoConfig::resolve(name).with_context(|| format!("--config {name}"))?;
     if let Some(d) = max_disp {
-        if d < 1 {
-            bail!("--max-disp {d}: must be a positive number of pixels");
+        if !(1..=MAX_DISP_LIMIT).contains(&d) {
+            bail!("--max-disp {d}: must be a number of pixels from 1 to {MAX_DISP_LIMIT} (and at most the image width)");
         }
         let m = StereoConfig::INPUT_MULTIPLE;
         let rounded = (d + m - 1) / m * m;
@@ -60,10 +75,41 @@ pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
 /// The network a training checkpoint was made with: `model` and `maxdisp` of the training
 /// config smf-train stores (as TOML) in the checkpoint's JSON `__run_state__`.
 pub fn trained_network(ck: &Checkpoint) -> Option<(String, Option<i64>)> {
+    let cfg = run_config(ck)?;
+    Some((cfg.get("model")?.as_str()?.to_string(), cfg.get("maxdisp").and_then(toml::Value::as_integer)))
+}
+
+fn run_config(ck: &Checkpoint) -> Option<toml::Table> {
     let bytes = Vec::<u8>::try_from(ck.get("__run_state__")?).ok()?;
     let state: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    let cfg: toml::Table = state.get("config")?.as_str()?.parse().ok()?;
-    Some((cfg.get("model")?.as_str()?.to_string(), cfg.get("maxdisp").and_then(toml::Value::as_integer)))
+    state.get("config")?.as_str()?.parse().ok()
+}
+
+/// The largest disparity the checkpoint's network saw in pre-training (its synthetic scenes'
+/// `pretrain.data.max_disparity`), when the run state records one.
+pub fn trained_range(ck: &Checkpoint) -> Option<f64> {
+    let cfg = run_config(ck)?;
+    let data = cfg.get("pretrain")?.get("data")?;
+    (data.get("kind")?.as_str()? == "synthetic").then_some(())?;
+    data.get("max_disparity")?.as_float()
+}
+
+/// The inference scale and the search range the network runs with (see [`ModelArgs::scale`]).
+fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Option<i64>)> {
+    if let Some(s) = args.scale {
+        if !(s > 0.0 && s <= 1.0) {
+            bail!("--scale {s}: must be in (0, 1]");
+        }
+        return Ok((s, args.max_disp.map(|d| (d as f64 * s).ceil() as i64)));
+    }
+    match (args.max_disp, trained) {
+        (Some(d), Some(t)) if d as f64 > t => {
+            let s = t / d as f64;
+            eprintln!("note: --max-disp {d} is beyond the {t} px this network was trained on: running at scale {s:.3} (override with --scale)");
+            Ok((s, Some(t.ceil() as i64)))
+        }
+        _ => Ok((1.0, args.max_disp)),
+    }
 }
 
 /// Build the predictor of `args` on its device and load its checkpoint, if any.
@@ -78,9 +124,10 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
         }
         (None, None) => "tiny".to_string(),
     };
-    let cfg = config(&name, args.max_disp.or(trained.and_then(|t| t.1)))?;
+    let (scale, range) = scale_and_range(args, ck.as_ref().and_then(trained_range))?;
+    let cfg = config(&name, range.or(trained.and_then(|t| t.1)))?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
-    let predictor = Predictor::new(&cfg, device).with_context(|| format!("building the {:?} network", cfg.name))?;
+    let predictor = Predictor::new(&cfg, device).with_context(|| format!("building the {:?} network", cfg.name))?.with_scale(scale)?;
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();
@@ -113,8 +160,68 @@ pub fn load_weights(predictor: &Predictor, path: &Path) -> smf_core::Result<Load
 /// Load an opened checkpoint strictly into the predictor's variables.
 pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<LoadSummary> {
     let (renamed, dropped) = ck.apply(&rules_for(&ck))?;
-    let report = ck.load_into(predictor.var_store(), LoadMode::Strict)?;
+    let report = predictor.load_opened(&ck)?;
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
+}
+
+/// Check one pair before the network runs on it: the size is at least [`MIN_SIDE`], an explicit
+/// `--max-disp` is no larger than the image is wide (rounded up to the network's multiple of
+/// 32), and the estimated memory fits the budget (see [`crate::memory`]).
+pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
+    let (w, h) = (img.width, img.height);
+    if w < MIN_SIDE || h < MIN_SIDE {
+        bail!("{name}: the images are {w}x{h}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
+    }
+    let m = StereoConfig::INPUT_MULTIPLE;
+    let widest = (w as i64 + m - 1) / m * m;
+    if let Some(d) = args.max_disp.filter(|d| *d > widest) {
+        bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
+    }
+    let budget = crate::memory::budget(args.max_memory, p.device())?;
+    // the network runs at the predictor's scale (see `--scale`)
+    let scaled = |n: usize| ((n as f64 * p.scale()).round() as usize).max(1);
+    crate::memory::check(name, p.config(), scaled(w), scaled(h), budget)
+}
+
+thread_local! {
+    /// Set while [`guard`] runs: the panic hook stays silent, the panic becomes an error.
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// True while a [`guard`]ed call runs on this thread (the `smf` panic hook then prints nothing).
+pub fn guarded() -> bool {
+    GUARDED.with(std::cell::Cell::get)
+}
+
+/// Run `f`, turning a panic inside it (libtorch failing inside an infallible tensor op, above all
+/// an allocation failure) into an error naming `what` and its size.
+pub fn guard<T>(what: &str, width: usize, height: usize, f: impl FnOnce() -> smf_core::Result<T>) -> Result<T> {
+    GUARDED.with(|g| g.set(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(false));
+    match r {
+        Ok(r) => r.with_context(|| format!("predicting {what} ({width}x{height})")),
+        Err(payload) => {
+            let msg = payload
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| payload.downcast_ref::<&str>().copied())
+                .unwrap_or("unknown failure");
+            let first = torch_message(msg);
+            if msg.contains("alloc") || msg.contains("out of memory") || msg.contains("OutOfMemory") {
+                bail!("predicting {what} ({width}x{height}): out of memory ({first}); downscale or crop the images, or use a smaller --max-disp or network")
+            }
+            bail!("predicting {what} ({width}x{height}): libtorch failed: {first}")
+        }
+    }
+}
+
+/// The first line of libtorch's message inside a panic text (without `unwrap()`'s wrapper
+/// and the C++ stack trace).
+fn torch_message(msg: &str) -> &str {
+    let m = msg.find("Torch(\"").map_or(msg, |i| &msg[i + 7..]);
+    let end = [m.find("\\n"), m.find('\n')].into_iter().flatten().min().unwrap_or(m.len());
+    m[..end].trim_end_matches("\")")
 }
 
 /// `[3, H, W]` float tensor of an RGB image in 0..1.

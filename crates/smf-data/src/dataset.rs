@@ -15,6 +15,12 @@ pub trait Dataset: Send + Sync {
     fn get(&self, index: usize) -> Result<StereoSample>;
     /// A short name for logs (`kitti2015/training`).
     fn name(&self) -> &str;
+    /// The files sample `index` is read from, without reading them, for datasets made of files
+    /// (`None` otherwise, e.g. the synthetic generator): teacher labels are found next to the left
+    /// image through it, and runs check output names against inputs before they start.
+    fn files(&self, _index: usize) -> Option<&SampleFiles> {
+        None
+    }
     /// True when there are no samples.
     fn is_empty(&self) -> bool {
         self.len() == 0
@@ -102,6 +108,15 @@ impl SampleFiles {
             material: self.material.as_deref().map(read_u8_map).transpose()?,
             calibration: self.calibration.as_deref().map(Calibration::read).transpose()?,
         };
+        if let (Some(d), Some(path)) = (&sample.disparity, &self.disparity) {
+            let (w, h) = (sample.left.width, sample.left.height);
+            if (d.width, d.height) != (w, h) {
+                return Err(Error::invalid(
+                    path.display().to_string(),
+                    format!("ground truth is {}x{} but the left image {} is {w}x{h}", d.width, d.height, self.left.display()),
+                ));
+            }
+        }
         sample.check_sizes().map_err(|e| Error::invalid(self.left.display().to_string(), e.to_string()))?;
         Ok(sample)
     }
@@ -151,6 +166,10 @@ impl Dataset for FileDataset {
 
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn files(&self, index: usize) -> Option<&SampleFiles> {
+        self.samples.get(index)
     }
 }
 
@@ -250,6 +269,16 @@ impl Dataset for ConcatDataset {
             offset += part.len();
         }
         out
+    }
+
+    fn files(&self, mut index: usize) -> Option<&SampleFiles> {
+        for p in &self.parts {
+            if index < p.len() {
+                return p.files(index);
+            }
+            index -= p.len();
+        }
+        None
     }
 }
 

@@ -96,8 +96,13 @@ impl Trainer {
             (Some(d), Device::Cuda(_)) => Device::Cuda(d.local_rank()),
             (_, dev) => dev,
         };
-        if cfg.threads > 0 {
-            tch::set_num_threads(cfg.threads as i32);
+        let cores = std::thread::available_parallelism().map_or(1, usize::from);
+        let (threads, warning) = crate::config::capped_threads(cfg.threads, cores);
+        if let Some(w) = warning {
+            eprintln!("{w}");
+        }
+        if threads > 0 {
+            tch::set_num_threads(threads as i32);
         }
         tch::manual_seed(cfg.seed as i64);
         let mut model_cfg = StereoConfig::resolve(&cfg.model)?;
@@ -169,6 +174,13 @@ impl Trainer {
     /// Run every enabled stage; stops early (returning what was done) when `stop` is set.
     pub fn run(&mut self) -> Result<Vec<StageReport>> {
         let mut reports = Vec::new();
+        self.print_reference()?;
+        let pretrains = self.cfg.pretrain.as_ref().is_some_and(|c| c.enabled);
+        if !pretrains && self.cfg.init.is_some() && !self.opts.resume {
+            // the pre-trained network the run starts from, scored like a finished pre-training
+            let mut state = self.fresh_state(Stage::Pretrain);
+            self.evaluate(Stage::Pretrain, &mut state)?;
+        }
         for stage in [Stage::Pretrain, Stage::Finetune] {
             let cfg = match stage {
                 Stage::Pretrain => self.cfg.pretrain.clone(),
@@ -186,6 +198,33 @@ impl Trainer {
         Ok(reports)
     }
 
+    fn fresh_state(&self, stage: Stage) -> RunState {
+        RunState {
+            stage: stage.name().into(),
+            step: 0,
+            epoch: 0,
+            batch_in_epoch: 0,
+            seed: self.cfg.seed,
+            skipped_in_a_row: 0,
+            best: None,
+            config: self.config_toml.clone(),
+        }
+    }
+
+    /// `reference <name> method=<m> epe= bad2= d1= density=`: the classical baseline on the
+    /// evaluation set, scored by the same metric code as the network (holes count as errors).
+    fn print_reference(&mut self) -> Result<()> {
+        let Some(ev) = self.cfg.eval.clone().filter(|e| e.enabled) else { return Ok(()) };
+        let Some(r) = &ev.reference else { return Ok(()) };
+        if !self.is_main() {
+            return Ok(());
+        }
+        let m = crate::eval::evaluate_reference(ev.data.open()?.as_ref(), &r.suffix, ev.max_images)?;
+        println!("reference {} method={} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, r.method, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
+        let rec = serde_json::json!({"reference": r.method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
+        self.log.write(&rec)
+    }
+
     fn optimizer(&self) -> Result<AdamW> {
         let groups = self
             .cfg
@@ -198,7 +237,10 @@ impl Trainer {
     }
 
     fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {
-        let data = cfg.data.open()?;
+        let mut data = cfg.data.open()?;
+        if let Some(t) = &cfg.teacher {
+            data = std::sync::Arc::new(smf_data::teacher::TeacherDataset::new(data, t.clone())?);
+        }
         let lc = LoaderConfig {
             batch_size: cfg.batch_size,
             crop: Some(cfg.crop),
@@ -246,22 +288,14 @@ impl Trainer {
         if stage == Stage::Finetune && restored.is_none() {
             self.net.ema.copy_from_online()?; // ξ starts at the pre-trained θ
         }
-        let mut state = restored.unwrap_or_else(|| RunState {
-            stage: stage.name().into(),
-            step: 0,
-            epoch: 0,
-            batch_in_epoch: 0,
-            seed: self.cfg.seed,
-            skipped_in_a_row: 0,
-            best: None,
-            config: self.config_toml.clone(),
-        });
+        let mut state = restored.unwrap_or_else(|| self.fresh_state(stage));
         let loader = self.loader(stage, cfg)?;
         let mut report = StageReport { stage, steps: state.step, eval: None, losses: Vec::new(), completed: false, checkpoint: None };
         let bar = self.progress(stage, cfg.steps, state.step);
         let start = Position { epoch: state.epoch, batch: state.batch_in_epoch as usize };
         let mut stream = loader.stream(start);
-        let mut ran = 0u64;
+        let (mut ran, mut applied) = (0u64, 0u64);
+        let first_steps = (cfg.steps - state.step.min(cfg.steps)).min(u64::from(MAX_SKIPPED_IN_A_ROW)).max(1);
         let timer = std::time::Instant::now();
         while state.step < cfg.steps {
             if self.should_stop(ran)? {
@@ -276,6 +310,15 @@ impl Trainer {
             record.insert("data_s".into(), (t_step - t_wait).as_secs_f64());
             record.insert("step_s".into(), t_step.elapsed().as_secs_f64());
             state.skipped_in_a_row = if record.contains_key("skipped") { state.skipped_in_a_row + 1 } else { 0 };
+            applied += u64::from(!record.contains_key("skipped"));
+            // every step of this run skipped so far: a run that cannot start (lr far too large, a
+            // non-finite init) fails at once, even when the stage is shorter than the limit below
+            if applied == 0 && ran + 1 >= first_steps {
+                return Err(Error::invalid(
+                    format!("{} step {}", stage.name(), state.step),
+                    format!("the first {} step(s) of this run all had a non-finite loss or gradient and were skipped; stopping (lower the learning rate, check `init` and the data)", ran + 1),
+                ));
+            }
             if state.skipped_in_a_row >= MAX_SKIPPED_IN_A_ROW {
                 return Err(Error::invalid(
                     format!("{} step {}", stage.name(), state.step),
@@ -336,7 +379,9 @@ impl Trainer {
             Stage::Finetune => {
                 let missing = || Error::invalid("loader", "fine-tuning needs the augmented branch");
                 let aug = Pair { left: tb.aug_left.as_ref().ok_or_else(missing)?, right: tb.aug_right.as_ref().ok_or_else(missing)? };
-                let out = steps::self_supervised(&self.net, queue, pair, aug, &self.cfg.losses, &mut rng)?;
+                // the batch's disparity is the teacher's proxy when the stage has one (never GT)
+                let teacher = cfg.teacher.as_ref().and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
+                let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, &mut rng)?;
                 record.insert("valid_fraction".into(), out.valid_fraction);
                 (out.objective, Some(out.new_keys))
             }
@@ -401,6 +446,20 @@ impl Trainer {
             let mut tensors = self.net.state();
             tensors.extend(opt.state().into_iter().map(|(k, t)| (format!("optim.{k}"), t)));
             tensors.extend(queue.tensors("queue."));
+            // never publish a checkpoint that cannot be resumed from or inferred with
+            let bad = smf_core::checkpoint::non_finite_keys(tensors.iter().map(|(k, t)| (k.as_str(), t)))?;
+            if !bad.is_empty() {
+                let shown: Vec<&str> = bad.iter().take(5).map(String::as_str).collect();
+                return Err(Error::invalid(
+                    format!("{} step {}", state.stage, state.step),
+                    format!(
+                        "not writing a checkpoint: {} tensor(s) hold NaN or Inf ({}{}); the run diverged (lower the learning rate)",
+                        bad.len(),
+                        shown.join(", "),
+                        if bad.len() > shown.len() { ", ..." } else { "" }
+                    ),
+                ));
+            }
             self.ckpts.save(state, &tensors, is_best)?;
         }
         self.barrier()?;
@@ -469,6 +528,7 @@ fn poison(grads: &[Tensor]) {
 /// checkpoint (`model.*` keys) or a plain safetensors of the network's variables.
 pub fn load_weights(net: &TrainNet, path: &std::path::Path) -> Result<()> {
     let ck = smf_core::Checkpoint::open(path)?;
+    ck.check_finite()?;
     let prefixed = ck.keys().any(|k| k.starts_with("model."));
     let get = |k: &str| {
         let key = if prefixed { k.to_string() } else { k.trim_start_matches("model.").to_string() };
