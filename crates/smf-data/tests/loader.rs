@@ -168,7 +168,7 @@ fn tensors_match_the_buffers() {
 fn weighted_concat_draws_parts_by_weight_and_repeats_get_their_own_crops() {
     use smf_data::ConcatDataset;
     let (big, small) = (synthetic(12), {
-        let cfg = SyntheticConfig { width: 64, height: 40, min_disparity: 1.0, max_disparity: 12.0, objects: 3, slanted_fraction: 0.5, seed: 8, length: 4 };
+        let cfg = SyntheticConfig { width: 64, height: 40, min_disparity: 1.0, max_disparity: 12.0, objects: 3, slanted_fraction: 0.5, seed: 8, length: 4, ..Default::default() };
         Arc::new(SyntheticDataset::new(cfg).unwrap()) as Arc<dyn Dataset>
     });
     let plain = Arc::new(ConcatDataset::new(vec![big.clone(), small.clone()]));
