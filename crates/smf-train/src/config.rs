@@ -320,7 +320,7 @@ mod tests {
         assert!(!d.pretrain.as_ref().unwrap().enabled, "pre-training is the shipped weights' job");
         let f = d.finetune.as_ref().unwrap();
         assert_eq!(f.teacher.as_ref().map(|t| t.suffix.as_str()), Some(".sgbm.pfm"));
-        assert!(f.occlusion_ramp_steps > 0 && f.crop.iter().all(|c| c % 32 == 0));
+        assert!(f.occlusion_ramp() > 0 && f.crop.iter().all(|c| c % 32 == 0));
         assert_eq!(d.losses.smoothness.scale, smf_losses::DisparityScale::MeanNormalized);
         assert!(d.losses.weights.teacher > 0.0);
         let r = d.eval.as_ref().unwrap().reference.as_ref().unwrap();
