@@ -47,9 +47,28 @@ pub struct StageConfig {
     /// Log to JSONL every this many steps.
     #[serde(default = "one")]
     pub log_every: u64,
-    /// Fine-tuning: steps over which the occlusion ratio α grows from 0 to its maximum (§3.4).
-    #[serde(default)]
-    pub occlusion_ramp_steps: u64,
+    /// Fine-tuning: steps over which the occlusion ratio α grows linearly from 0 to its maximum
+    /// (§3.4 curriculum). Unset: the first learning-rate phase (see [`StageConfig::occlusion_ramp`]);
+    /// `0`: α at its maximum from the first step (no curriculum).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub occlusion_ramp_steps: Option<u64>,
+}
+
+impl StageConfig {
+    /// The α ramp length in steps. The paper grows α "from 0 to 0.15" by curriculum without a
+    /// length (§3.4); unset, we end the ramp where the first learning-rate phase ends (the first
+    /// milestone: 40 of the 200 fine-tuning epochs, §4.1), or with the stage when there is none.
+    pub fn occlusion_ramp(&self) -> u64 {
+        self.occlusion_ramp_steps.unwrap_or_else(|| self.schedule.milestones.first().map_or(self.steps, |m| m.0))
+    }
+
+    /// The curriculum's progress (0 → 1) at optimiser step `step`.
+    pub fn occlusion_progress(&self, step: u64) -> f64 {
+        match self.occlusion_ramp() {
+            0 => 1.0,
+            ramp => (step as f64 / ramp as f64).min(1.0),
+        }
+    }
 }
 
 /// Where the reference method's maps are (`[eval.reference]`).
@@ -313,11 +332,16 @@ mod tests {
         assert!(!d.pretrain.as_ref().unwrap().enabled, "pre-training is the shipped weights' job");
         let f = d.finetune.as_ref().unwrap();
         assert_eq!(f.teacher.as_ref().map(|t| t.suffix.as_str()), Some(".sgbm.pfm"));
-        assert!(f.occlusion_ramp_steps > 0 && f.crop.iter().all(|c| c % 32 == 0));
+        assert!(f.occlusion_ramp() > 0 && f.crop.iter().all(|c| c % 32 == 0));
         assert_eq!(d.losses.smoothness.scale, smf_losses::DisparityScale::MeanNormalized);
         assert!(d.losses.weights.teacher > 0.0);
         let r = d.eval.as_ref().unwrap().reference.as_ref().unwrap();
         assert_eq!((r.method.as_str(), r.suffix.as_str()), ("opencv_sgbm", ".sgbm.pfm"));
+        // the config's data roots are relative to the workspace (where `cargo xtask train` runs)
+        let mut d = d.clone();
+        let moto = DataSpec::Middlebury { root: smf_core::workspace_root().join("data/motorcycle") };
+        d.finetune.as_mut().unwrap().data = moto.clone();
+        d.eval.as_mut().unwrap().data = moto;
         let jobs = d.teacher_jobs().unwrap();
         assert_eq!(jobs.len(), 1, "teacher and reference share Motorcycle's one SGBM map: {jobs:?}");
         assert_eq!((jobs[0].out.file_name().unwrap().to_str(), jobs[0].max_disp), (Some("im0.sgbm.pfm"), 68.0));
@@ -332,8 +356,42 @@ mod tests {
             let cfg = TrainConfig::load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
             assert!(smf_stereo::StereoConfig::resolve(&cfg.model).is_ok(), "{}", path.display());
             n += 1;
+            // configs merged over the main job's defaults must switch off what they do not share
+            let name = path.file_stem().unwrap().to_str().unwrap();
+            if name == "default" {
+                continue;
+            }
+            assert_eq!(cfg.init, None, "{name}: inherits the main job's init");
+            assert!(cfg.pretrain.as_ref().unwrap().enabled, "{name}: pre-training inherited as disabled");
+            let reference = cfg.eval.as_ref().and_then(|e| e.reference.as_ref()).is_some_and(|r| r.enabled);
+            assert!(!reference, "{name}: inherits the Motorcycle SGBM reference");
+            let teacher = cfg.finetune.as_ref().filter(|f| f.enabled).and_then(|f| f.teacher.as_ref()).is_some_and(|t| t.enabled);
+            assert!(!teacher, "{name}: inherits the main job's teacher");
+            if name == "sam_vit_l_kitti" {
+                let l = &cfg.losses;
+                assert_eq!((l.weights.smooth, l.weights.teacher, l.smoothness.scale), (10.0, 0.0, smf_losses::DisparityScale::Raw), "the paper's losses");
+            }
         }
-        assert!(n >= 2);
+        assert!(n >= 3);
+    }
+
+    /// §3.4: a stage without `occlusion_ramp_steps` still ramps α (it used to read 0 and jump to
+    /// the maximum after one step); an explicit value wins, and 0 switches the curriculum off.
+    #[test]
+    fn a_missing_occlusion_ramp_defaults_to_the_first_learning_rate_phase() {
+        let stage = |extra: &str| {
+            let text = format!("steps = 100\nbatch_size = 1\ncrop = [64, 64]\nschedule = {{ lr = 1e-4, milestones = [[20, 1e-5]] }}\n{extra}\n[data]\nkind = \"folder\"\nroot = \"/p\"\n");
+            smf_core::parse_toml::<StageConfig>(&text, "stage.toml").unwrap()
+        };
+        let s = stage("");
+        assert_eq!((s.occlusion_ramp_steps, s.occlusion_ramp()), (None, 20));
+        assert_eq!((s.occlusion_progress(0), s.occlusion_progress(5), s.occlusion_progress(40)), (0.0, 0.25, 1.0));
+        let s = stage("occlusion_ramp_steps = 50");
+        assert_eq!((s.occlusion_ramp(), s.occlusion_progress(25)), (50, 0.5));
+        assert_eq!(stage("occlusion_ramp_steps = 0").occlusion_progress(0), 1.0);
+        let mut s = stage("");
+        s.schedule.milestones.clear();
+        assert_eq!((s.occlusion_ramp(), s.occlusion_progress(50)), (100, 0.5));
     }
 
     #[test]
