@@ -207,7 +207,7 @@ fn a_long_output_name_gets_a_short_temp_name() {
 /// A short synthetic pre-training run (no data files needed) in `dir`.
 fn train_command(dir: &Path, steps: u64) -> Command {
     let cfg = format!(
-        "threads = 1\n[pretrain]\nsteps = {steps}\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
+        "model = \"tiny\"\ninit = \"\"\nthreads = 1\n[pretrain]\nenabled = true\nsteps = {steps}\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
          [finetune]\nenabled = false\n[eval]\nenabled = false\n"
     );
     std::fs::write(dir.join("short.toml"), cfg).unwrap();

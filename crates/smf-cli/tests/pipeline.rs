@@ -1,5 +1,6 @@
-//! The user's path end to end with the real engine: `smf train` (a few steps of the embedded
-//! defaults, fine-tuned and evaluated on a Middlebury-layout crop of Motorcycle) writes a training
+//! The user's path end to end with the real engine: `smf train` (one step of the embedded
+//! defaults — the main job: the shipped `dinov2_vit_s` weights adapted with the SGBM teacher, on a
+//! Middlebury-layout crop of Motorcycle, beside the SGBM reference line) writes a training
 //! checkpoint; `smf eval` on that scene reproduces the trainer's own evaluation line; `smf infer`
 //! picks the network from the checkpoint's run state; `smf convert` turns the checkpoint into plain
 //! weights that `smf infer` reads to the same disparity as the training checkpoint itself.
@@ -10,11 +11,7 @@ use common::*;
 use smf_data::formats::read_disparity;
 
 const SHORT_RUN: &str = r#"
-[pretrain]
-steps = 2
-batch_size = 1
-crop = [64, 128]
-checkpoint_every = 2
+init = "WEIGHTS"
 [finetune]
 steps = 1
 crop = [64, 128]
@@ -44,11 +41,18 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     for (from, to) in [(&pair.left, "im0.png"), (&pair.right, "im1.png"), (&pair.gt, "disp0GT.pfm"), (&pair.calib, "calib.txt")] {
         std::fs::copy(from, scene.join(to)).unwrap();
     }
+    // the teacher's and the reference's map, as `cargo xtask teacher` writes it
+    let sgbm = scene.join("im0.sgbm.pfm");
+    smf_core::reference::run_script("sgbm.py", &["--left", s(&scene.join("im0.png")), "--right", s(&scene.join("im1.png")), "--out", s(&sgbm), "--max-disp", "64"]).unwrap();
+    let weights = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
     let cfg = dir.join("short.toml");
-    std::fs::write(&cfg, SHORT_RUN.replace("SCENE", s(&scene))).unwrap();
+    std::fs::write(&cfg, SHORT_RUN.replace("SCENE", s(&scene)).replace("WEIGHTS", s(&weights))).unwrap();
     let run = dir.join("run");
     let (out, err) = ok(&["train", "--config", s(&cfg), "--out-dir", s(&run), "--quiet", "--device", "cpu"]);
-    let (epe, bad2) = trainer_eval(&format!("{out}\n{err}"));
+    let text = format!("{out}\n{err}");
+    assert!(text.lines().any(|l| l.starts_with("reference motorcycle method=opencv_sgbm ") && l.contains(" density=")), "{text}");
+    assert!(text.lines().any(|l| l.starts_with("eval motorcycle stage=pretrain ")), "the shipped weights are scored first: {text}");
+    let (epe, bad2) = trainer_eval(&text);
     let ck = run.join("checkpoints/finetune-step00000001.safetensors");
     assert!(ck.is_file(), "{err}");
 
@@ -58,13 +62,16 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     assert!((all[4] - epe).abs() < 6e-4, "avgerr {} vs trainer {epe}\n{table}", all[4]);
 
     let plain = dir.join("plain.safetensors");
-    ok(&["convert", "--input", s(&ck), "--output", s(&plain), "--config", "tiny"]);
-    let infer = |ckpt: &std::path::Path, name: &str| {
+    ok(&["convert", "--input", s(&ck), "--output", s(&plain), "--config", "dinov2_vit_s"]);
+    let infer = |ckpt: &std::path::Path, name: &str, extra: &[&str]| {
         let path = dir.join(name);
-        let (_, err) = ok(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&path), "--checkpoint", s(ckpt), "--device", "cpu"]);
+        let mut args = vec!["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&path), "--checkpoint", s(ckpt), "--device", "cpu"];
+        args.extend_from_slice(extra);
+        let (_, err) = ok(&args);
         (read_disparity(&path).unwrap(), err)
     };
-    let ((from_training, err), (from_plain, _)) = (infer(&ck, "from_training.pfm"), infer(&plain, "from_plain.pfm"));
-    assert!(err.contains("network \"tiny\" from the checkpoint's run state"), "{err}");
+    let (from_training, err) = infer(&ck, "from_training.pfm", &[]);
+    let (from_plain, _) = infer(&plain, "from_plain.pfm", &["--config", "dinov2_vit_s"]);
+    assert!(err.contains("network \"dinov2_vit_s\" from the checkpoint's run state"), "{err}");
     assert_eq!(from_training.data, from_plain.data);
 }

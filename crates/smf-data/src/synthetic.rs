@@ -394,6 +394,18 @@ fn expose(img: &mut Image, rng: &mut impl Rng, cfg: &SyntheticConfig) {
     }
 }
 
+/// A relative texture folder that is not under the working directory is looked up in the
+/// workspace (the defaults name `data/textures`, which `cargo xtask data` lays out there).
+fn resolve_textures(dir: &Path) -> PathBuf {
+    if dir.is_relative() && !dir.exists() {
+        let there = smf_core::workspace_root().join(dir);
+        if there.is_dir() {
+            return there;
+        }
+    }
+    dir.to_path_buf()
+}
+
 /// The photographs of a texture folder (PNG / JPEG, sorted by name so the order is stable).
 pub fn load_textures(dir: &Path) -> Result<Vec<Image>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
@@ -447,7 +459,7 @@ impl Generator {
     pub fn new(cfg: SyntheticConfig) -> Result<Self> {
         cfg.validate()?;
         let photos = match &cfg.textures {
-            Some(dir) => load_textures(dir)?,
+            Some(dir) => load_textures(&resolve_textures(dir))?,
             None => Vec::new(),
         };
         Ok(Self { cfg, photos: Arc::new(photos) })

@@ -40,10 +40,11 @@ fn the_true_shift_costs_almost_nothing_and_wrong_shifts_cost_more() {
 #[test]
 fn a_free_disparity_converges_to_the_shift() {
     let (left, right) = shifted_pair();
-    // the main job's smoothness scale (Monodepth2's mean-normalised disparity); the paper-literal
-    // pixel scale with λ2 = 10 lets L_s dominate the gradient and stalls this descent
+    // the main job's smoothness (Monodepth2's mean-normalised disparity, λ2 = 0.1); the
+    // paper-literal pixel scale with λ2 = 10 lets L_s dominate the gradient and stalls this descent
     let mut cfg = LossConfig::paper();
     cfg.smoothness.scale = smf_losses::DisparityScale::MeanNormalized;
+    cfg.weights.smooth = 0.1;
     // the free tensor lives at 1/8 resolution and is upsampled bilinearly, like CFNet's coarse
     // outputs; per-pixel freedom at full resolution would lock onto the texture's local minima
     let vs = nn::VarStore::new(Device::Cpu);

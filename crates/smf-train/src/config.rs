@@ -243,6 +243,13 @@ impl TrainConfig {
         if cfg.init.as_deref().is_some_and(|p| p.as_os_str().is_empty()) {
             cfg.init = None;
         }
+        // the shipped weights (`init = "weights/..."`) are found from any working directory
+        if let Some(init) = cfg.init.as_deref().filter(|p| p.is_relative() && !p.exists()) {
+            let shipped = smf_core::workspace_root().join(init);
+            if shipped.exists() {
+                cfg.init = Some(shipped);
+            }
+        }
         cfg.validate().map_err(|m| Error::Config { path: origin, message: m })?;
         Ok(cfg)
     }
@@ -295,7 +302,9 @@ impl TrainConfig {
     }
 
     pub fn to_toml(&self) -> Result<String> {
-        smf_core::config::to_toml(self)
+        let text = smf_core::config::to_toml(self)?;
+        // merged over the defaults again, an absent `init` would inherit the main job's
+        Ok(if self.init.is_none() { format!("init = \"\"\n{text}") } else { text })
     }
 }
 
@@ -328,7 +337,8 @@ mod tests {
     fn the_main_job_config_is_the_real_weights_adaptation() {
         let d = TrainConfig::load(None).unwrap();
         assert_eq!(d.model, "dinov2_vit_s");
-        assert_eq!(d.init.as_deref(), Some(Path::new("weights/dinov2_vit_s_synthetic.safetensors")));
+        let init = d.init.as_deref().expect("the shipped weights");
+        assert!(init.ends_with("weights/dinov2_vit_s_synthetic.safetensors") && init.is_file(), "{init:?}");
         assert!(!d.pretrain.as_ref().unwrap().enabled, "pre-training is the shipped weights' job");
         let f = d.finetune.as_ref().unwrap();
         assert_eq!(f.teacher.as_ref().map(|t| t.suffix.as_str()), Some(".sgbm.pfm"));

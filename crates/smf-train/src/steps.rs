@@ -123,3 +123,27 @@ pub fn self_supervised(
     };
     Ok(SelfSupervisedOutput { objective: terms.combine(&cfg.weights)?, new_keys: flc.new_keys, valid_fraction })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    /// §3.4's M_v compares D_L with a D_R made in the same BatchNorm mode: the right view runs in
+    /// training mode (batch statistics), not with the running statistics of eval mode.
+    #[test]
+    fn the_right_view_runs_in_the_left_views_batchnorm_mode_without_gradient() {
+        tch::manual_seed(0);
+        let cfg = smf_stereo::StereoConfig::preset("tiny").unwrap();
+        let net = TrainNet::new(&cfg, Device::Cpu).unwrap();
+        let img = || imagenet_normalize(&Tensor::rand([1, 3, 64, 128], (Kind::Float, Device::Cpu)));
+        let (l, r) = (img(), img());
+        let got = right_view_disparity(&net, &l, &r).unwrap();
+        assert!(!got.requires_grad());
+        let (fr, fl) = flip_for_right_view(&l, &r).unwrap();
+        let mode = |train| tch::no_grad(|| right_from_flipped(&net.model.forward_t(&fr, &fl, train).unwrap().disparity).unwrap());
+        let diff = |a: &Tensor| (a - &got).abs().max().double_value(&[]);
+        assert!(diff(&mode(true)) < 1e-4, "training mode: {}", diff(&mode(true)));
+        assert!(diff(&mode(false)) > 1e-3, "eval mode gives another map: {}", diff(&mode(false)));
+    }
+}

@@ -12,11 +12,14 @@ fn config(dir: &std::path::Path, out: &str) -> TrainConfig {
     assert!(motorcycle.join("im0.png").is_file(), "run `cargo xtask data` first");
     let text = format!(
         r#"
+model = "tiny"
+init = ""
 device = "cpu"
 seed = 5
 threads = 1
 out_dir = "{out}"
 [pretrain]
+enabled = true
 steps = 4
 batch_size = 1
 crop = [64, 128]
@@ -36,6 +39,7 @@ crop = [64, 128]
 checkpoint_every = 2
 occlusion_ramp_steps = 2
 schedule = {{ lr = 1e-4 }}
+teacher = {{ enabled = false }}
 [finetune.data]
 kind = "middlebury"
 root = "{root}"
