@@ -212,8 +212,8 @@ pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<
 pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
     let (w, h) = (img.width, img.height);
     // the network runs at the predictor's scale (see `--scale`)
-    let scaled = |n: usize| ((n as f64 * p.scale()).round() as usize).max(1);
-    if scaled(w) < MIN_SIDE || scaled(h) < MIN_SIDE {
+    let (sh, sw) = p.network_size(h, w);
+    if sw < MIN_SIDE || sh < MIN_SIDE {
         let at = if p.scale() < 1.0 { format!(" at inference scale {:.3}", p.scale()) } else { String::new() };
         bail!("{name}: the images are {w}x{h}{at}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
     }
@@ -223,7 +223,7 @@ pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> 
         bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
     }
     let budget = crate::memory::budget(args.max_memory, p.device())?;
-    crate::memory::check(name, p.config(), scaled(w), scaled(h), budget)
+    crate::memory::check(name, p.config(), sw, sh, budget)
 }
 
 thread_local! {

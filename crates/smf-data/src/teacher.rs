@@ -35,6 +35,18 @@ pub fn teacher_path(left: &Path, suffix: &str) -> PathBuf {
     left.with_file_name(format!("{stem}{suffix}"))
 }
 
+/// Read a classical matcher's map (PFM / PNG / ...) of a pair that is `width × height`: 0,
+/// negative and non-finite values mark its holes, which become +inf (invalid); another size is an
+/// error naming the file.
+pub fn read_classical_map(path: &Path, width: usize, height: usize) -> Result<DisparityMap> {
+    let map = crate::formats::read_disparity(path)?;
+    if (map.width, map.height) != (width, height) {
+        return Err(Error::invalid(path.display().to_string(), format!("map is {}x{} but the pair is {width}x{height}", map.width, map.height)));
+    }
+    let data = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok && *d > 0.0 { *d } else { f32::INFINITY }).collect();
+    Ok(DisparityMap::from_values(width, height, data))
+}
+
 /// A file dataset whose samples carry the teacher's disparity instead of their ground truth.
 pub struct TeacherDataset {
     inner: Arc<dyn Dataset>,
@@ -74,17 +86,7 @@ impl Dataset for TeacherDataset {
     fn get(&self, index: usize) -> Result<StereoSample> {
         let mut sample = self.inner.get(index)?;
         let path = self.teacher_file(index)?;
-        let proxy: DisparityMap = crate::formats::read_disparity(&path)?;
-        if (proxy.width, proxy.height) != (sample.left.width, sample.left.height) {
-            return Err(Error::invalid(
-                path.display().to_string(),
-                format!("teacher map is {}x{} but the pair is {}x{}", proxy.width, proxy.height, sample.left.width, sample.left.height),
-            ));
-        }
-        // 0, negative and non-finite values mark the matcher's holes
-        let holes = |(d, ok): (&f32, &bool)| if *ok && *d > 0.0 { *d } else { f32::INFINITY };
-        let data = proxy.data.iter().zip(&proxy.valid).map(holes).collect();
-        sample.disparity = Some(DisparityMap::from_values(proxy.width, proxy.height, data));
+        sample.disparity = Some(read_classical_map(&path, sample.left.width, sample.left.height)?);
         sample.nonocc = None;
         Ok(sample)
     }

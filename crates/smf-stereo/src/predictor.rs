@@ -73,6 +73,12 @@ impl Predictor {
         self.scale
     }
 
+    /// The size `(height, width)` the network runs at for a pair of `height × width` pixels.
+    pub fn network_size(&self, height: usize, width: usize) -> (usize, usize) {
+        let at = |n: usize| ((n as f64 * self.scale).round() as usize).max(1);
+        (at(height), at(width))
+    }
+
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
         Self { vs, model, scale: 1.0 }
@@ -131,7 +137,8 @@ impl Predictor {
             return infer(&self.model, &l, &r);
         }
         let s = l.size();
-        let small = [((s[2] as f64 * self.scale).round() as i64).max(1), ((s[3] as f64 * self.scale).round() as i64).max(1)];
+        let (h, w) = self.network_size(s[2] as usize, s[3] as usize);
+        let small = [h as i64, w as i64];
         let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
         let d = infer(&self.model, &down(&l)?, &down(&r)?)?;
         // back to full size; disparities grow by the exact width ratio

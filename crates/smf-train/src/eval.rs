@@ -65,12 +65,8 @@ pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<u
         let gt = sample.disparity.as_ref().ok_or_else(|| Error::invalid(&sample.name, "has no ground truth to evaluate against"))?;
         let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "a reference needs a dataset read from files"))?;
         let path = smf_data::teacher::teacher_path(&files.left, suffix);
-        let map = smf_data::formats::read_disparity(&path)?;
-        if (map.width, map.height) != (gt.width, gt.height) {
-            return Err(Error::invalid(path.display().to_string(), format!("is {}x{} but the ground truth is {}x{}", map.width, map.height, gt.width, gt.height)));
-        }
-        let pred: Vec<f32> = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok && *d > 0.0 { *d } else { f32::INFINITY }).collect();
-        total.add(&evaluate_map(&pred, gt, None, &EvalOptions { max_disp: None, dense: true })?);
+        let map = smf_data::teacher::read_classical_map(&path, gt.width, gt.height)?;
+        total.add(&evaluate_map(&map.data, gt, None, &EvalOptions { max_disp: None, dense: true })?);
     }
     Ok(total)
 }
