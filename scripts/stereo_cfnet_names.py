@@ -371,7 +371,10 @@ def main():
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--width", type=int, default=256)
     ap.add_argument("--maxdisp", type=int, default=256)
+    ap.add_argument("--threads", type=int, default=0, help="intra-op threads (0: torch's default); the Rust side runs with the same count")
     args = ap.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)

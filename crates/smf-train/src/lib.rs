@@ -4,11 +4,13 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod config_changes;
 pub mod eval;
 pub mod log;
 pub mod network;
 pub mod optim;
 pub mod plot;
+pub mod run_lock;
 pub mod schedule;
 pub mod steps;
 pub mod trainer;

@@ -4,6 +4,8 @@
 
 use crate::checkpoint::{load, CheckpointDir, RunState};
 use crate::config::{StageConfig, TrainConfig};
+use crate::config_changes::resume_changes;
+use crate::run_lock::RunLock;
 use crate::eval::evaluate;
 use crate::log::{read_jsonl, MetricsLog};
 use crate::network::TrainNet;
@@ -84,6 +86,8 @@ pub struct Trainer {
     stop: Arc<AtomicBool>,
     opts: RunOptions,
     dist: Option<smf_dist::Dist>,
+    /// The run folder's lock (held by the main rank for the run's lifetime).
+    _lock: Option<RunLock>,
 }
 
 impl Trainer {
@@ -111,21 +115,26 @@ impl Trainer {
             model_cfg.validate()?;
         }
         let net = TrainNet::new(&model_cfg, device)?;
+        if cfg.out_dir.exists() && !cfg.out_dir.is_dir() {
+            return Err(Error::invalid(cfg.out_dir.display().to_string(), "the run folder (`out_dir`, --out-dir) is a file, not a folder"));
+        }
         std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
+        let main = dist.as_ref().is_none_or(|d| d.is_main());
+        // before anything in the folder is touched: a second run on it fails here
+        let lock = main.then(|| RunLock::acquire(&cfg.out_dir)).transpose()?;
         let config_toml = cfg.to_toml()?;
         let ckpts = CheckpointDir::new(cfg.out_dir.join("checkpoints"), cfg.keep_last);
-        if dist.as_ref().is_none_or(|d| d.is_main()) {
+        if main {
             smf_core::fs::atomic_write(cfg.out_dir.join("config.toml"), config_toml.as_bytes())?;
             ckpts.remove_stale_temps()?;
         }
-        let main = dist.as_ref().is_none_or(|d| d.is_main());
         let log_name = if main { "metrics.jsonl".to_string() } else { format!("metrics.rank{}.jsonl", dist.as_ref().map_or(0, |d| d.rank())) };
         let log = MetricsLog::open(cfg.out_dir.join(log_name))?;
         if let (Some(init), false) = (&cfg.init, opts.resume) {
             load_weights(&net, init)?;
         }
         let opts = RunOptions { quiet: opts.quiet || !main, ..opts };
-        let trainer = Self { cfg, config_toml, device, net, ckpts, log, stop, opts, dist };
+        let trainer = Self { cfg, config_toml, device, net, ckpts, log, stop, opts, dist, _lock: lock };
         trainer.sync_weights()?;
         Ok(trainer)
     }
@@ -224,6 +233,9 @@ impl Trainer {
         if !self.is_main() {
             return Ok(());
         }
+        if self.opts.resume {
+            self.log.retain(|rec| rec.get("reference").is_none())?; // one reference record per run folder
+        }
         let m = crate::eval::evaluate_reference(ev.data.open()?.as_ref(), &r.suffix, ev.max_images)?;
         println!("reference {} method={} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, r.method, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
         let rec = serde_json::json!({"reference": r.method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
@@ -268,13 +280,24 @@ impl Trainer {
         KeyQueue::new(c.queue_size, self.net.contrastive_dim(), self.device)
     }
 
-    /// Restore the newest checkpoint of `stage` when resuming. Returns its run state.
-    fn restore(&self, stage: Stage, opt: &mut AdamW, queue: &mut KeyQueue) -> Result<Option<RunState>> {
+    /// Restore the newest checkpoint of `stage` when resuming (refusing another network, naming
+    /// any other config change, dropping what the log holds past it). Returns its run state.
+    fn restore(&mut self, stage: Stage, opt: &mut AdamW, queue: &mut KeyQueue) -> Result<Option<RunState>> {
         if !self.opts.resume {
             return Ok(None);
         }
         let Some(path) = self.ckpts.latest(stage.name()) else { return Ok(None) };
         let ck = load(&path)?;
+        let changes = resume_changes(&path.display().to_string(), &ck.state.config, &self.config_toml)?;
+        if !changes.is_empty() && self.is_main() {
+            let shown: Vec<String> = changes.iter().map(ToString::to_string).collect();
+            eprintln!("resuming {} with a config that differs from its checkpoint's: {}", path.display(), shown.join("; "));
+        }
+        let step = ck.state.step;
+        let dropped = self.log.retain(|r| r.get("stage").and_then(|s| s.as_str()) != Some(stage.name()) || r.get("step").and_then(|s| s.as_u64()).is_none_or(|s| s <= step))?;
+        if dropped > 0 && self.is_main() {
+            eprintln!("{}: dropped {dropped} record(s) logged after step {step} (they are replayed now)", self.log.path().display());
+        }
         let get = |k: &str| ck.tensors.get(k).map(Tensor::shallow_clone);
         self.net.load_state(&get, true)?;
         opt.load_state(|k| get(&format!("optim.{k}")))?;

@@ -2,61 +2,13 @@
 //! equal those of an uninterrupted run, through both stages (optimizer moments, EMA key encoder,
 //! key queue, data position and per-step randomness all come back from the checkpoint).
 
+mod common;
+
+use common::config;
 use smf_train::{RunOptions, Stage, TrainConfig, Trainer};
 use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-
-fn config(dir: &std::path::Path, out: &str) -> TrainConfig {
-    let motorcycle = smf_core::workspace_root().join("data/motorcycle");
-    assert!(motorcycle.join("im0.png").is_file(), "run `cargo xtask data` first");
-    let text = format!(
-        r#"
-model = "tiny"
-init = ""
-device = "cpu"
-seed = 5
-threads = 1
-out_dir = "{out}"
-[pretrain]
-enabled = true
-steps = 4
-batch_size = 1
-crop = [64, 128]
-workers = 2
-checkpoint_every = 2
-schedule = {{ lr = 1e-3, milestones = [[3, 1e-4]], warmup_steps = 1 }}
-[pretrain.data]
-kind = "synthetic"
-width = 160
-height = 96
-max_disparity = 30.0
-length = 8
-[finetune]
-steps = 4
-batch_size = 1
-crop = [64, 128]
-checkpoint_every = 2
-occlusion_ramp_steps = 2
-schedule = {{ lr = 1e-4 }}
-teacher = {{ enabled = false }}
-[finetune.data]
-kind = "middlebury"
-root = "{root}"
-[eval]
-enabled = false
-name = "motorcycle"
-[eval.data]
-kind = "middlebury"
-root = "{root}"
-"#,
-        out = dir.join(out).display(),
-        root = motorcycle.display()
-    );
-    let path = dir.join(format!("{out}.toml"));
-    std::fs::write(&path, text).unwrap();
-    TrainConfig::load(Some(&path)).unwrap()
-}
 
 fn losses(reports: &[smf_train::StageReport], stage: Stage) -> Vec<HashMap<String, f64>> {
     reports.iter().filter(|r| r.stage == stage).flat_map(|r| r.losses.clone()).collect()
