@@ -17,8 +17,8 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// kitti2015, kitti2012, middlebury, middeval3, eth3d, booster, drivingstereo or sceneflow
-    /// (optional with --preset).
-    #[arg(long, required_unless_present = "preset")]
+    /// (optional with --preset; with --label-free also `folder` or any layout, ground truth unused).
+    #[arg(long, required_unless_present_any = ["preset", "left"])]
     pub dataset: Option<String>,
     /// The paper's evaluation setting (§4): `middlebury` (MiddEval3 trainingH, max disparity 320),
     /// `eth3d` (max disparity 64), or a preset TOML file; sets --dataset and, unless given,
@@ -26,8 +26,19 @@ pub struct EvalArgs {
     #[arg(long)]
     pub preset: Option<String>,
     /// The dataset's root folder.
+    #[arg(long, required_unless_present = "left")]
+    pub root: Option<PathBuf>,
+    /// Score without ground truth: photometric error of the right view warped by the prediction
+    /// (SSIM + L1), left-right consistency within 1 and 3 px, valid share, smoothness — per pair
+    /// and their mean (`label-free pairs=<n> photo= lr1= lr3= valid= smooth=`).
     #[arg(long)]
-    pub root: PathBuf,
+    pub label_free: bool,
+    /// With --label-free: left image, folder or pattern (instead of --dataset/--root).
+    #[arg(long, requires_all = ["right", "label_free"], conflicts_with_all = ["dataset", "root", "preset"])]
+    pub left: Option<PathBuf>,
+    /// With --label-free: right image, folder or pattern.
+    #[arg(long, requires = "left")]
+    pub right: Option<PathBuf>,
     /// Dataset split (KITTI, MiddEval3, ETH3D); evaluation needs ground truth.
     #[arg(long, value_enum, default_value = "training")]
     pub split: SplitArg,
@@ -253,12 +264,16 @@ pub fn apply_preset(a: &EvalArgs) -> Result<(String, ModelArgs)> {
 
 /// Run `smf eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
-    let (kind, model_args) = apply_preset(&a)?;
-    let protocol = Protocol::of(&kind)?;
     if a.max_images == Some(0) {
         bail!("--max-images 0: nothing to evaluate (give at least 1, or leave it out for every pair)");
     }
-    let ds = pairs::open_dataset(&kind, &a.root, a.split)?;
+    if a.label_free {
+        return crate::label_free::run(&a);
+    }
+    let (kind, model_args) = apply_preset(&a)?;
+    let protocol = Protocol::of(&kind)?;
+    let root = a.root.as_ref().context("--root is required")?;
+    let ds = pairs::open_dataset(&kind, root, a.split)?;
     let n = a.max_images.map_or(ds.len(), |m| m.min(ds.len()));
     let predictor = model::predictor(&model_args)?;
     let (mut total, mut lines) = (Vec::new(), Vec::new());
@@ -398,6 +413,8 @@ mod tests {
             eval: EvalArgs,
         }
         let args = |extra: &[&str]| Cli::try_parse_from([&["smf", "--root", "/r"][..], extra].concat()).map(|c| c.eval);
+        assert!(Cli::try_parse_from(["smf", "--left", "l.png", "--right", "r.png"]).is_err(), "--left needs --label-free");
+        assert!(Cli::try_parse_from(["smf", "--label-free", "--left", "l.png", "--right", "r.png"]).is_ok());
         let (kind, m) = apply_preset(&args(&["--preset", "middlebury"]).unwrap()).unwrap();
         assert_eq!((kind.as_str(), m.max_disp), ("middeval3", Some(320)));
         let (kind, m) = apply_preset(&args(&["--preset", "eth3d"]).unwrap()).unwrap();

@@ -15,6 +15,7 @@ mod convert;
 mod depth;
 mod eval;
 mod infer;
+mod label_free;
 mod memory;
 mod model;
 mod pairs;
@@ -42,7 +43,7 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Convert an official or training checkpoint into our safetensors, listing renamed and dropped keys.
     Convert(convert::ConvertArgs),
-    /// Pre-train and/or fine-tune (defaults: tiny network, synthetic scenes, then Motorcycle).
+    /// Pre-train and/or fine-tune (defaults: the main job — the shipped `dinov2_vit_s` adapted to Motorcycle without labels; `--print-defaults`).
     #[cfg(feature = "train")]
     Train(train::TrainArgs),
 }

@@ -127,3 +127,50 @@ fn the_eth3d_preset_evaluates_at_max_disparity_64() {
     assert!(stderr.contains("preset eth3d"), "{stderr}");
     assert!(stdout.contains("bad1.0"), "{stdout}");
 }
+
+/// The `label-free pairs=<n> photo= lr1= lr3= valid= smooth=` summary line's values.
+fn label_free_summary(stdout: &str) -> HashMap<String, f64> {
+    let line = stdout.lines().find(|l| l.starts_with("label-free ")).unwrap_or_else(|| panic!("no summary in {stdout}"));
+    line.split_whitespace().skip(1).map(|kv| kv.split_once('=').unwrap()).map(|(k, v)| (k.to_string(), v.parse().unwrap())).collect()
+}
+
+/// Without ground truth, the label-free numbers rank the networks as EPE does: the shipped
+/// pre-trained `dinov2_vit_s` beats the same network with a random head on a real Motorcycle crop,
+/// in photometric error, left-right consistency and EPE alike; the CSV holds the same numbers.
+#[test]
+fn label_free_scores_rank_random_below_pretrained_like_epe() {
+    let p = write_crop(&scratch().join("label_free"), Crop { x: 200, y: 150, width: 320, height: 224 });
+    let shipped = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
+    let run = |net: &[&str], tag: &str| {
+        let csv = p.dir.join(format!("{tag}.csv"));
+        let args = [&["eval", "--label-free", "--left", s(&p.left), "--right", s(&p.right), "--csv", s(&csv)][..], net].concat();
+        let (stdout, _) = ok(&args);
+        let summary = label_free_summary(&stdout);
+        let rows = read_csv(&csv);
+        assert_eq!(rows.len(), 1);
+        let csv_photo: f64 = rows[0]["photometric"].parse().unwrap();
+        assert!((csv_photo - summary["photo"]).abs() <= 5e-5, "csv {csv_photo} vs summary {}", summary["photo"]);
+        let out = p.dir.join(format!("{tag}.pfm"));
+        ok(&[&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&out)][..], net].concat());
+        let gt = read_disparity(&p.gt).unwrap();
+        let epe = evaluate_map(&read_disparity(&out).unwrap().data, &gt, None, &EvalOptions::default()).unwrap().epe();
+        (summary, epe)
+    };
+    let (random, random_epe) = run(&["--config", "dinov2_vit_s", "--device", "cpu"], "random");
+    let (trained, trained_epe) = run(&["--checkpoint", s(&shipped), "--device", "cpu"], "trained");
+    assert_eq!(trained["pairs"], 1.0);
+    assert!(trained_epe < random_epe, "EPE {trained_epe} vs {random_epe}");
+    assert!(trained["photo"] < random["photo"], "{trained:?} vs {random:?}");
+    assert!(trained["lr3"] > random["lr3"], "{trained:?} vs {random:?}");
+    for k in ["lr1", "lr3", "valid"] {
+        assert!((0.0..=100.0).contains(&trained[k]), "{k}: {trained:?}");
+    }
+}
+
+#[test]
+fn label_free_needs_pairs_and_names_what_is_missing() {
+    let err = fails(&["eval", "--label-free", "--left", "nowhere.png", "--right", "r.png", "--device", "cpu"], &["nowhere.png"]);
+    assert!(!err.contains("panicked"), "{err}");
+    let o = smf(&["eval", "--left", "l.png", "--right", "r.png"]);
+    assert!(!o.status.success() && stderr(&o).contains("--label-free"), "{}", stderr(&o));
+}

@@ -7,6 +7,7 @@
 //! | L_flc, pixel-wise InfoNCE with an EMA key encoder and a key queue | §3.3, Eqs. sec3:eq1–eq2 | [`contrastive`], [`ema`], [`queue`] |
 //! | L_ild, Smooth-L1 under the left-right valid mask M_v | §3.4, Eqs. sec3:eq3, sec3:lrc | [`disparity_difference`] |
 //! | CFNet multi-output smooth-L1 for supervised pre-training | CFNet `models/loss.py` | [`supervised`] |
+//! | label-free quality of a prediction (photometric error, left-right consistency, valid share, smoothness) | §3.1, §3.4 as metrics | [`label_free`] |
 //! | L = λ1·L_photo + λ2·L_s + λ3·L_flc + λ4·L_ild | §3.5 | [`objective`] |
 //!
 //! One self-supervised step, as the trainer wires it (§3, Fig. 2):
@@ -30,6 +31,7 @@
 pub mod contrastive;
 pub mod disparity_difference;
 pub mod ema;
+pub mod label_free;
 pub mod objective;
 pub mod outputs;
 pub mod photometric;
@@ -41,6 +43,7 @@ mod tensors;
 pub use contrastive::{sample_pixels, stereo_contrastive_loss, ContrastiveConfig, ContrastiveOutput, PixelSamples};
 pub use disparity_difference::{disparity_difference_loss, flip_for_right_view, left_right_mask, right_from_flipped, DisparityDifferenceConfig};
 pub use ema::EmaEncoder;
+pub use label_free::{label_free_metrics, LabelFreeMetrics};
 pub use objective::{LossConfig, LossTerms, LossWeights, Objective};
 pub use outputs::CFNET_OUTPUT_WEIGHTS;
 pub use photometric::{photometric_loss, photometric_loss_multi, ssim, PhotometricConfig};

@@ -116,10 +116,31 @@ pub struct EvalConfig {
     /// to, where choosing by its ground truth would be tuning to it.
     #[serde(default = "yes")]
     pub keep_best: bool,
+    /// Also score every evaluation without ground truth (photometric error of the warped right
+    /// view, left-right consistency, valid share, smoothness: `label-free <name> stage=... photo=
+    /// lr1= lr3= valid= smooth=`); required for a set without ground truth, e.g. a `folder`
+    /// validation split of a rig's own pairs.
+    #[serde(default)]
+    pub label_free: bool,
+    /// What "best" means for `keep_best`: `epe` (ground truth) or `photometric` (the label-free
+    /// photometric error; the only choice on a set without ground truth).
+    #[serde(default)]
+    pub best_by: BestBy,
     /// A classical method's disparity maps stored beside the left images, scored once with the
     /// same metric code (`reference <name> method=... epe= bad2= d1= density=`, holes as errors).
     #[serde(default)]
     pub reference: Option<ReferenceConfig>,
+}
+
+/// The score `keep_best` ranks evaluations by (lower is better for both).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BestBy {
+    /// End-point error against the ground truth.
+    #[default]
+    Epe,
+    /// The label-free photometric error (needs `label_free = true`).
+    Photometric,
 }
 
 /// Everything a run needs.
@@ -275,6 +296,9 @@ impl TrainConfig {
         }
         if self.group_lr_mult.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
             return Err("group_lr_mult must be finite and non-negative".into());
+        }
+        if let Some(ev) = self.eval.as_ref().filter(|e| e.best_by == BestBy::Photometric && !e.label_free) {
+            return Err(format!("eval.best_by = \"photometric\" needs eval.label_free = true (evaluation {:?})", ev.name));
         }
         self.losses.validate().map_err(|e| e.to_string())?;
         self.augment.validate().map_err(|e| e.to_string())

@@ -4,6 +4,7 @@
 use smf_core::{Error, Result};
 use smf_data::metrics::{evaluate_map, EvalOptions, Metrics};
 use smf_data::{Dataset, Image, StereoSample};
+use smf_losses::LabelFreeMetrics;
 use smf_stereo::SmFormer;
 use tch::{Device, Kind, Tensor};
 
@@ -20,8 +21,10 @@ pub fn image_tensor(img: &Image, device: Device) -> Result<Tensor> {
 /// run's disparity picture).
 #[derive(Debug)]
 pub struct Evaluation {
-    /// Metrics pooled over the images.
-    pub metrics: Metrics,
+    /// Metrics pooled over the images (`None` for a set without ground truth).
+    pub metrics: Option<Metrics>,
+    /// The label-free numbers, the mean over the images, when asked for.
+    pub label_free: Option<LabelFreeMetrics>,
     /// The first sample and its predicted disparity (row-major, its size).
     pub first: Option<(StereoSample, Vec<f32>)>,
 }
@@ -30,27 +33,52 @@ pub struct Evaluation {
 pub fn predict_sample(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<Vec<f32>> {
     let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
     let pred = smf_stereo::predictor::infer(model, &l, &r)?;
+    to_vec(&pred)
+}
+
+fn to_vec(pred: &Tensor) -> Result<Vec<f32>> {
     Ok(Vec::try_from(pred.f_to_kind(Kind::Float)?.f_flatten(0, -1)?.to_device(Device::Cpu))?)
 }
 
-/// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size.
-pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>) -> Result<Evaluation> {
+/// The left-view disparity and the label-free numbers of one sample (the right view by the flip
+/// trick, in eval mode like the left).
+pub fn label_free_sample(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<(Vec<f32>, LabelFreeMetrics)> {
+    let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
+    let d_left = smf_stereo::predictor::infer(model, &l, &r)?;
+    let d_right = smf_stereo::predictor::infer(model, &r.flip([3]), &l.flip([3]))?.flip([2]);
+    let m = smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)?;
+    Ok((to_vec(&d_left)?, m))
+}
+
+/// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size,
+/// against their ground truth, and with `label_free` also by the label-free numbers; a set
+/// without ground truth needs `label_free`.
+pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool) -> Result<Evaluation> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
-    let mut total = Metrics::default();
+    let (mut total, mut with_gt, mut free) = (Metrics::default(), 0usize, Vec::new());
     let mut first = None;
     for i in 0..n {
         let sample = data.get(i)?;
-        let gt = sample
-            .disparity
-            .as_ref()
-            .ok_or_else(|| Error::invalid(format!("{} sample {}", data.name(), sample.name), "has no ground truth to evaluate against"))?;
-        let pred = predict_sample(model, &sample, device)?;
-        total.add(&evaluate_map(&pred, gt, None, &EvalOptions::default())?);
+        let pred = if label_free {
+            let (pred, m) = label_free_sample(model, &sample, device)?;
+            free.push(m);
+            pred
+        } else {
+            predict_sample(model, &sample, device)?
+        };
+        match sample.disparity.as_ref() {
+            Some(gt) => {
+                total.add(&evaluate_map(&pred, gt, None, &EvalOptions::default())?);
+                with_gt += 1;
+            }
+            None if label_free => {}
+            None => return Err(Error::invalid(format!("{} sample {}", data.name(), sample.name), "has no ground truth to evaluate against (set `[eval] label_free = true` to score it without)")),
+        }
         if first.is_none() {
             first = Some((sample, pred));
         }
     }
-    Ok(Evaluation { metrics: total, first })
+    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first })
 }
 
 /// Score a classical method's stored maps (`<left stem><suffix>` beside each left image; +inf, NaN

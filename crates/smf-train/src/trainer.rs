@@ -378,7 +378,8 @@ impl Trainer {
             report.eval = self.evaluate(stage, &mut state)?;
         }
         // without best-keeping (`[eval] keep_best = false`) the stage's last network is its "best"
-        let is_best = report.eval.is_some() && (!self.keeps_best() || state.best.is_some_and(|b| b.1 == state.step));
+        let evaluated = self.cfg.eval.as_ref().is_some_and(|e| e.enabled);
+        let is_best = evaluated && (!self.keeps_best() || state.best.is_some_and(|b| b.1 == state.step));
         report.checkpoint = Some(self.save(&state, &opt, &queue, is_best)?);
         Ok(report)
     }
@@ -507,19 +508,34 @@ impl Trainer {
             return Ok(None);
         }
         let data = ev.data.open()?;
-        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images)?;
-        let m = result.metrics;
-        println!("eval {} stage={} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
-        let rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1()});
+        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free)?;
+        let mut rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name});
+        if let Some(m) = &result.metrics {
+            println!("eval {} stage={} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
+            (rec["epe"], rec["bad2"], rec["d1"]) = (m.epe().into(), m.bad2().into(), m.d1().into());
+        }
+        if let Some(f) = &result.label_free {
+            println!(
+                "label-free {} stage={} photo={:.4} lr1={:.2} lr3={:.2} valid={:.2} smooth={:.4}",
+                ev.name, stage.name(), f.photometric, f.lr_within_1px, f.lr_within_3px, f.valid, f.smoothness
+            );
+            rec["label_free"] = serde_json::to_value(f).map_err(|e| Error::invalid("label-free metrics", e.to_string()))?;
+        }
         self.log.write(&rec)?;
-        if state.best.is_none_or(|(b, _)| m.epe() < b) {
-            state.best = Some((m.epe(), state.step));
+        let score = match ev.best_by {
+            crate::config::BestBy::Epe => result.metrics.as_ref().map(Metrics::epe),
+            crate::config::BestBy::Photometric => result.label_free.map(|f| f.photometric),
+        };
+        if let Some(score) = score {
+            if state.best.is_none_or(|(b, _)| score < b) {
+                state.best = Some((score, state.step));
+            }
         }
         if let Some((sample, pred)) = &result.first {
             crate::viz::write_prediction(sample, pred, &self.cfg.out_dir.join(format!("disparity_{}.png", stage.name())))?;
         }
         self.barrier()?;
-        Ok(Some(m))
+        Ok(result.metrics)
     }
 
     fn draw_curves(&self) -> Result<()> {

@@ -98,3 +98,46 @@ fn a_non_finite_init_is_refused_naming_the_file_and_the_key() {
     let err = trainer(from_nan, false, None).unwrap_err().to_string();
     assert!(err.contains("nan_init.safetensors") && err.contains(&key), "{err}");
 }
+
+/// A rig's own pairs as a `folder` validation split (no ground truth): fine-tuning evaluates it
+/// label-free every 2 steps, logs the numbers, and keeps the best checkpoint by the photometric error.
+#[test]
+fn fine_tuning_validates_on_a_folder_without_ground_truth_and_keeps_the_best_by_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let val = dir.path().join("val");
+    let m = smf_core::workspace_root().join("data/motorcycle");
+    for (src, side) in [("im0.png", "left"), ("im1.png", "right")] {
+        let img = smf_data::formats::read_image(m.join(src)).unwrap();
+        let crop = img.crop(smf_data::Crop { x: 300, y: 200, width: 192, height: 128 }).unwrap();
+        std::fs::create_dir_all(val.join(side)).unwrap();
+        smf_data::formats::write_png8(val.join(side).join("p0.png"), &crop).unwrap();
+    }
+    let cfg = config_with(dir.path(), "run", |t| {
+        let t = t.replace("[pretrain]\nenabled = true", "[pretrain]\nenabled = false").replace("occlusion_ramp_steps = 2", "occlusion_ramp_steps = 2\neval_every = 2\nlog_every = 1");
+        let eval_start = t.find("[eval]").unwrap();
+        format!(
+            "{}[eval]\nname = \"rig\"\nlabel_free = true\nbest_by = \"photometric\"\nkeep_best = true\nreference = {{ enabled = false, method = \"none\", suffix = \"\" }}\n[eval.data]\nkind = \"folder\"\nroot = \"{}\"\n",
+            &t[..eval_start],
+            val.display()
+        )
+    });
+    let reports = trainer(cfg.clone(), false, None).unwrap().run().unwrap();
+    assert!(reports.iter().any(|r| r.stage == smf_train::Stage::Finetune && r.completed));
+    let evals: Vec<serde_json::Value> = read_jsonl(cfg.out_dir.join("metrics.jsonl")).unwrap().into_iter().filter(|r| r.get("label_free").is_some()).collect();
+    assert_eq!(evals.iter().map(|r| r["step"].as_u64().unwrap()).collect::<Vec<_>>(), [2, 4]);
+    let photo: Vec<f64> = evals.iter().map(|r| r["label_free"]["photometric"].as_f64().unwrap()).collect();
+    assert!(photo.iter().all(|p| p.is_finite() && *p > 0.0), "{photo:?}");
+    assert!(evals.iter().all(|r| r.get("epe").is_none()), "no ground truth, no EPE");
+    let best = smf_train::checkpoint::load(cfg.out_dir.join("checkpoints/finetune-best.safetensors")).unwrap();
+    let best_step = if photo[0] < photo[1] { 2 } else { 4 };
+    assert_eq!(best.state.step, best_step);
+}
+
+#[test]
+fn photometric_best_needs_label_free_evaluation() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[eval]\nname = \"x\"\nbest_by = \"photometric\"\n[eval.data]\nkind = \"folder\"\nroot = \"v\"\n").unwrap();
+    let err = TrainConfig::load(Some(&path)).unwrap_err().to_string();
+    assert!(err.contains("label_free") && err.contains("bad.toml"), "{err}");
+}
