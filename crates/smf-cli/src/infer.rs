@@ -92,9 +92,28 @@ pub struct InferArgs {
     /// Baseline, in the unit the depth should have (for --depth with --focal).
     #[arg(long, requires = "focal")]
     pub baseline: Option<f64>,
+    /// Write a per-pixel confidence in (0, 1] here (.pfm, .exr, .npy as floats, .png as 16-bit
+    /// grey; a folder for many pairs): `1 / (1 + σ)`, σ the final cascade stage's spread in px
+    /// (with --confidence-lr, `1 / (1 + σ + e)`, e the left-right disagreement in px).
+    #[arg(long)]
+    pub confidence: Option<PathBuf>,
+    /// Add the left-right check to the confidence (one more network pass on the flipped pair).
+    #[arg(long)]
+    pub confidence_lr: bool,
+    /// Drop pixels whose confidence is below this (0..1) from the disparity outputs (written as
+    /// invalid: inf in PFM/EXR/NPY, 0 in KITTI PNG), the depth map and the point cloud.
+    #[arg(long, value_parser = unit_interval)]
+    pub min_confidence: Option<f64>,
     /// The network.
     #[command(flatten)]
     pub model: ModelArgs,
+}
+
+fn unit_interval(v: &str) -> std::result::Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("{v:?} is not a confidence in 0..1")),
+    }
 }
 
 /// Where one kind of output goes: a named file (one pair) or `<folder>/<name>.<ext>`.
@@ -136,6 +155,7 @@ struct Targets {
     right: Option<Target>,
     viz: Option<Target>,
     depth: Option<Target>,
+    confidence: Option<Target>,
 }
 
 impl Targets {
@@ -159,6 +179,7 @@ impl Targets {
             right: pick(&a.right_disparity, &|p| disp_file("--right-disparity", p), ext)?,
             viz: pick(&a.viz, &|p| file_target("--viz", p, &["png"]), "png")?,
             depth: pick(&a.depth, &|p| file_target("--depth", p, &DEPTH_EXTS), depth_ext)?,
+            confidence: pick(&a.confidence, &|p| file_target("--confidence", p, &DISPARITY_EXTS), ext)?,
         })
     }
 }
@@ -191,7 +212,7 @@ fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, Pa
     let samples: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.files(i).cloned()).collect();
     let with_gt = a.gt.is_some() || samples.iter().any(|s| s.disparity.is_some());
     let mut out = Vec::new();
-    for (flag, target) in [("--out", &t.disparity), ("--right-disparity", &t.right), ("--viz", &t.viz), ("--depth", &t.depth)] {
+    for (flag, target) in [("--out", &t.disparity), ("--right-disparity", &t.right), ("--viz", &t.viz), ("--depth", &t.depth), ("--confidence", &t.confidence)] {
         let paths: Vec<PathBuf> = match target {
             None => continue,
             Some(Target::File(p)) => vec![p.clone()],
@@ -293,18 +314,64 @@ fn check_sample(a: &InferArgs, t: &Targets, s: &StereoSample) -> Result<()> {
     Ok(())
 }
 
+/// The pair's left disparity, right disparity (when asked for) and confidence (when asked for).
+fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
+    let (w, h) = (s.left.width, s.left.height);
+    if t.confidence.is_none() && a.min_confidence.is_none() {
+        let (d, r) = model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, t.right.is_some()))?;
+        return Ok((d, r, None));
+    }
+    let (d, c) = model::guard(&s.name, w, h, || model::predict_with_confidence(p, &s.left, &s.right, a.confidence_lr))?;
+    let r = match t.right {
+        Some(_) => model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, true))?.1,
+        None => None,
+    };
+    Ok((d, r, Some(c)))
+}
+
 fn run_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<()> {
     warn_if_unrectified(&s.name, &s.left, &s.right);
     check_sample(a, t, s)?;
     model::check_input(p, &a.model, &s.name, &s.left)?;
     let start = std::time::Instant::now();
-    let (w, h) = (s.left.width, s.left.height);
-    let (disp, right) = model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, t.right.is_some()))?;
+    let (mut disp, right, conf) = predict_sample(a, t, p, s)?;
     eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, start.elapsed().as_secs_f64());
+    if let Some(conf) = &conf {
+        if let Some(c) = &t.confidence {
+            write_confidence(&c.path(&s.name), conf)?;
+        }
+        if let Some(min) = a.min_confidence {
+            let dropped = drop_unconfident(&mut disp, conf, min);
+            eprintln!("{}: --min-confidence {min}: {dropped} of {} pixels dropped", s.name, disp.data.len());
+        }
+    }
     if let Some(out) = &t.disparity {
         write(&out.path(&s.name), &disp)?;
     }
     write_extras(a, t, s, &disp, right.as_ref())
+}
+
+/// A confidence map: floats in .pfm/.exr/.npy, 16-bit grey (c · 65535) in .png.
+fn write_confidence(path: &Path, conf: &DisparityMap) -> Result<()> {
+    if ext_of(path) == "png" {
+        let img = smf_data::Image { width: conf.width, height: conf.height, channels: 1, data: conf.data.clone() };
+        smf_data::formats::write_png16(path, &img).with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+        return Ok(());
+    }
+    write(path, conf)
+}
+
+/// Mark the pixels of `disp` whose confidence is below `min` invalid; returns how many.
+fn drop_unconfident(disp: &mut DisparityMap, conf: &DisparityMap, min: f64) -> usize {
+    let mut dropped = 0;
+    for ((d, v), c) in disp.data.iter_mut().zip(disp.valid.iter_mut()).zip(&conf.data) {
+        if f64::from(*c) < min && *v {
+            (*d, *v) = (f32::INFINITY, false);
+            dropped += 1;
+        }
+    }
+    dropped
 }
 
 /// Run `smf infer`.

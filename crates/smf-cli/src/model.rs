@@ -291,3 +291,11 @@ pub fn predict(p: &Predictor, left: &Image, right: &Image, right_view: bool) -> 
         Ok((to_map(&p.predict(&l, &r)?, w, h)?, None))
     }
 }
+
+/// The left-view disparity of a pair and its confidence in (0, 1]
+/// ([`Predictor::predict_with_confidence`]).
+pub fn predict_with_confidence(p: &Predictor, left: &Image, right: &Image, left_right: bool) -> smf_core::Result<(DisparityMap, DisparityMap)> {
+    let (l, r) = (image_tensor("left image", left)?, image_tensor("right image", right)?);
+    let (d, c) = p.predict_with_confidence(&l, &r, left_right)?;
+    Ok((to_map(&d, left.width, left.height)?, to_map(&c, left.width, left.height)?))
+}

@@ -180,3 +180,38 @@ fn seeded_random_weights_repeat_exactly_and_another_seed_differs() {
     assert_eq!(a, run("3", "b.pfm"), "the same seed gives the same network");
     assert_ne!(a, run("4", "c.pfm"), "another seed gives another network");
 }
+
+/// The confidence ranks pixels by their error: on a real Motorcycle crop with the shipped
+/// pre-trained network, the EPE of the most-confident p % (p = 10…100) rises with p within noise
+/// (sparsification), and its area is at least 30 % below random ordering (whose curve is flat at
+/// the EPE of all pixels). `--min-confidence` drops the unconfident pixels as invalid.
+#[test]
+fn confidence_sparsifies_the_error_and_min_confidence_drops_pixels() {
+    let p = write_crop(&scratch().join("confidence"), Crop { x: 150, y: 100, width: 480, height: 352 });
+    let shipped = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
+    let (d, c) = (p.dir.join("d.pfm"), p.dir.join("c.pfm"));
+    ok(&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&d), "--confidence", s(&c), "--checkpoint", s(&shipped), "--device", "cpu"]);
+    let (disp, conf, gt) = (read_disparity(&d).unwrap(), read_disparity(&c).unwrap(), read_disparity(&p.gt).unwrap());
+    assert!(conf.data.iter().all(|c| *c > 0.0 && *c <= 1.0));
+    let mut pixels: Vec<(f32, f32)> = (0..gt.data.len()).filter(|&i| gt.valid[i]).map(|i| (conf.data[i], (disp.data[i] - gt.data[i]).abs())).collect();
+    pixels.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let epe_of_top = |pct: usize| {
+        let n = pixels.len() * pct / 100;
+        pixels[..n].iter().map(|p| f64::from(p.1)).sum::<f64>() / n as f64
+    };
+    let curve: Vec<f64> = (1..=10).map(|k| epe_of_top(10 * k)).collect();
+    println!("sparsification EPE at 10..100 %: {curve:.2?}");
+    assert!(curve.windows(2).all(|w| w[1] >= 0.95 * w[0]), "not monotone: {curve:?}");
+    let area = curve.iter().sum::<f64>() / curve.len() as f64;
+    assert!(area <= 0.7 * curve[9], "area {area} vs random {}", curve[9]);
+
+    let (dm, cm) = (p.dir.join("dm.pfm"), p.dir.join("c.png"));
+    let (_, err) = ok(&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&dm), "--confidence", s(&cm), "--confidence-lr", "--min-confidence", "0.5", "--checkpoint", s(&shipped), "--device", "cpu"]);
+    assert!(err.contains("--min-confidence 0.5"), "{err}");
+    let masked = read_disparity(&dm).unwrap();
+    let kept = masked.valid.iter().filter(|v| **v).count();
+    assert!(kept > 0 && kept < masked.data.len(), "{kept} of {} kept", masked.data.len());
+    assert!(read_image(&cm).is_ok());
+    let o = smf(&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&dm), "--min-confidence", "2"]);
+    assert!(!o.status.success() && stderr(&o).contains("not a confidence in 0..1"), "{}", stderr(&o));
+}

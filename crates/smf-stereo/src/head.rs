@@ -186,7 +186,8 @@ impl CostHead {
         let samples_s2 = sample_stage(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
         let vol2 = warped_volume((&fl.gwc[0], &fr.gwc[0]), (&fl.concat[0], &fr.concat[0]), &samples_s2, self.cfg.num_groups / 2)?;
         let s2 = self.s2.forward_t(&self.layout(vol2), train);
-        let (pred1_s2, _) = regress_at(&s2.out2.apply_t(&self.s2.classif1, train), &samples_s2);
+        let (pred1_s2, p2) = regress_at(&s2.out2.apply_t(&self.s2.classif1, train), &samples_s2);
+        let spread_s2 = spread(&p2, &samples_s2, &pred1_s2.detach());
 
         let full = |t: &Tensor, k: f64| (t * k).upsample_bilinear2d(size, true, None, None).squeeze_dim(1);
         let training = train.then(|| {
@@ -207,6 +208,12 @@ impl CostHead {
                 full(&pred1_s2, 2.0),
             ]
         });
-        Ok(StereoOutput { disparity: full(&pred1_s2, 2.0), pred1_s3_up: full(&pred1_s3, 4.0), pred2_s4: full(&pred2_s4, 8.0), training })
+        Ok(StereoOutput {
+            disparity: full(&pred1_s2, 2.0),
+            uncertainty: tch::no_grad(|| full(&spread_s2, 2.0)),
+            pred1_s3_up: full(&pred1_s3, 4.0),
+            pred2_s4: full(&pred2_s4, 8.0),
+            training,
+        })
     }
 }

@@ -35,6 +35,6 @@ pub use config::{BackboneConfig, CostConfig, FeatureConfig, FeatureKind, MlaConf
 pub use features::{FeatureNet, FeaturePyramid};
 pub use head::CostHead;
 pub use model::SmFormer;
-pub use output::{StereoOutput, TRAINING_OUTPUT_NAMES};
+pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};
 pub use predictor::Predictor;
 pub use smf_core::{Backbone, Error, Result};

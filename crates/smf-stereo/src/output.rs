@@ -12,12 +12,25 @@ pub const TRAINING_OUTPUT_NAMES: [&str; 9] =
 pub struct StereoOutput {
     /// The final map (`pred1_s2`, the 1/2 stage ×2).
     pub disparity: Tensor,
+    /// CFNet's uncertainty of the final stage: the spread `sqrt(Σ_k p_k (d_k − D)²)` of its
+    /// distribution over the hypotheses, at the input resolution, px (no gradient; low = confident).
+    pub uncertainty: Tensor,
     /// The 1/4 stage's map ×4 (`pred1_s3_up`).
     pub pred1_s3_up: Tensor,
     /// The fused 1/8 stage's map ×8 (`pred2_s4`).
     pub pred2_s4: Tensor,
     /// In training mode, the nine maps of [`TRAINING_OUTPUT_NAMES`]; `None` in eval mode.
     pub training: Option<Vec<Tensor>>,
+}
+
+/// Per-pixel confidence in (0, 1] from the final stage's spread σ and, when given, the left-right
+/// disagreement e = |D_L − D_R(x − D_L)| (both px): `1 / (1 + σ + e)` (1 = certain).
+pub fn confidence(uncertainty: &Tensor, lr_disagreement: Option<&Tensor>) -> Tensor {
+    let doubt = match lr_disagreement {
+        Some(e) => uncertainty + e,
+        None => uncertainty.shallow_clone(),
+    };
+    (doubt.clamp_min(0.0) + 1.0).reciprocal()
 }
 
 impl StereoOutput {

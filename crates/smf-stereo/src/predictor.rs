@@ -131,19 +131,42 @@ impl Predictor {
         Ok((dl, dr))
     }
 
+    /// Left-view disparity and its confidence in (0, 1] (`[B, H, W]` each,
+    /// [`crate::output::confidence`]): from CFNet's final-stage uncertainty σ, and with
+    /// `left_right` also the left-right disagreement (one more pass, the flipped pair; a pixel
+    /// whose match falls outside the right view counts 1 px of disagreement).
+    pub fn predict_with_confidence(&self, left: &Tensor, right: &Tensor, left_right: bool) -> Result<(Tensor, Tensor)> {
+        let (l, r) = as_pair(left, right)?;
+        let (dl, sigma) = self.run_full(&l, &r)?;
+        let disagreement = if left_right {
+            let dr = self.run(&r.flip([3]), &l.flip([3]))?.flip([2]);
+            let (dr_at_l, in_view) = smf_core::warp_right_to_left(&dr.unsqueeze(1), &dl.unsqueeze(1))?;
+            let e = (dl.unsqueeze(1) - dr_at_l).abs() * &in_view + (in_view.ones_like() - &in_view);
+            Some(e.squeeze_dim(1))
+        } else {
+            None
+        };
+        Ok((dl.shallow_clone(), crate::output::confidence(&sigma, disagreement.as_ref())))
+    }
+
     fn run(&self, left: &Tensor, right: &Tensor) -> Result<Tensor> {
+        Ok(self.run_full(left, right)?.0)
+    }
+
+    /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's scale.
+    fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
         if self.scale == 1.0 {
-            return infer(&self.model, &l, &r);
+            return infer_with_uncertainty(&self.model, &l, &r);
         }
         let s = l.size();
         let (h, w) = self.network_size(s[2] as usize, s[3] as usize);
         let small = [h as i64, w as i64];
         let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
-        let d = infer(&self.model, &down(&l)?, &down(&r)?)?;
-        // back to full size; disparities grow by the exact width ratio
-        let up = d.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)?;
-        Ok(up * (s[3] as f64 / small[1] as f64))
+        let (d, sigma) = infer_with_uncertainty(&self.model, &down(&l)?, &down(&r)?)?;
+        // back to full size; disparities (and their spread) grow by the exact width ratio
+        let up = |t: &Tensor| -> Result<Tensor> { Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)) };
+        Ok((up(&d)?, up(&sigma)?))
     }
 }
 
@@ -151,11 +174,16 @@ impl Predictor {
 /// on the model's device, any size: normalise, zero-pad top/right to a multiple of 32, crop back.
 /// Returns `[B, H, W]` (px). [`Predictor`] adds input checks; the trainer's evaluation calls this.
 pub fn infer(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<Tensor> {
+    Ok(infer_with_uncertainty(model, left, right)?.0)
+}
+
+/// [`infer`], also returning the final stage's uncertainty ([`crate::StereoOutput::uncertainty`], px).
+pub fn infer_with_uncertainty(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
     tch::no_grad(|| {
         let prep = |x: &Tensor| pad_to_multiple(&imagenet_normalize(x), StereoConfig::INPUT_MULTIPLE, PadMode::Zero);
         let (l, pad) = prep(left)?;
         let (r, _) = prep(right)?;
         let out = model.forward_t(&l, &r, false)?;
-        Ok(pad.unpad(&out.disparity))
+        Ok((pad.unpad(&out.disparity), pad.unpad(&out.uncertainty)))
     })
 }
