@@ -329,26 +329,103 @@ fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -
     Ok((d, r, Some(c)))
 }
 
-fn run_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<()> {
+/// One predicted pair on its way to the writer thread.
+struct Predicted {
+    sample: StereoSample,
+    disp: DisparityMap,
+    right: Option<DisparityMap>,
+    conf: Option<DisparityMap>,
+}
+
+/// Everything about one pair before the network: the rectification warning and the checks.
+fn prepare(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<()> {
     warn_if_unrectified(&s.name, &s.left, &s.right);
     check_sample(a, t, s)?;
-    model::check_input(p, &a.model, &s.name, &s.left)?;
-    let start = std::time::Instant::now();
-    let (mut disp, right, conf) = predict_sample(a, t, p, s)?;
-    eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, start.elapsed().as_secs_f64());
-    if let Some(conf) = &conf {
+    model::check_input(p, &a.model, &s.name, &s.left)
+}
+
+/// Every output of one predicted pair.
+fn write_outputs(a: &InferArgs, t: &Targets, mut r: Predicted) -> Result<()> {
+    if let Some(conf) = &r.conf {
         if let Some(c) = &t.confidence {
-            write_confidence(&c.path(&s.name), conf)?;
+            write_confidence(&c.path(&r.sample.name), conf)?;
         }
         if let Some(min) = a.min_confidence {
-            let dropped = drop_unconfident(&mut disp, conf, min);
-            eprintln!("{}: --min-confidence {min}: {dropped} of {} pixels dropped", s.name, disp.data.len());
+            let dropped = drop_unconfident(&mut r.disp, conf, min);
+            eprintln!("{}: --min-confidence {min}: {dropped} of {} pixels dropped", r.sample.name, r.disp.data.len());
         }
     }
     if let Some(out) = &t.disparity {
-        write(&out.path(&s.name), &disp)?;
+        write(&out.path(&r.sample.name), &r.disp)?;
     }
-    write_extras(a, t, s, &disp, right.as_ref())
+    write_extras(a, t, &r.sample, &r.disp, r.right.as_ref())
+}
+
+/// Throughput of a run: pairs, wall time and each pair's network time.
+#[derive(Debug, Default)]
+struct Throughput {
+    network_ms: Vec<f64>,
+    wall_s: f64,
+}
+
+impl Throughput {
+    /// `pairs=<n> fps=<x> p50_ms=<a> p95_ms=<b> peak_rss_mb=<m>`.
+    fn summary(&self) -> String {
+        let mut ms = self.network_ms.clone();
+        ms.sort_by(f64::total_cmp);
+        let pct = |q: f64| ms.get(((ms.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+        let fps = ms.len() as f64 / self.wall_s.max(1e-9);
+        format!("pairs={} fps={fps:.3} p50_ms={:.1} p95_ms={:.1} peak_rss_mb={:.1}", ms.len(), pct(0.5), pct(0.95), peak_rss_mb())
+    }
+}
+
+/// The process's peak resident memory (Linux `VmHWM`), MiB; 0 where unknown.
+fn peak_rss_mb() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok()).map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Predict every pair of `ds` (the first already read as `first`): a reader thread decodes the
+/// next pairs and a writer thread encodes the finished ones while the network runs here (libtorch
+/// stays on this thread), at most two pairs ahead or behind, so memory stays flat on long sequences.
+fn stream(a: &InferArgs, t: &Targets, p: &Predictor, ds: &dyn Dataset, first: StereoSample) -> Result<Throughput> {
+    let n = ds.len();
+    let bar = if n > 1 { indicatif::ProgressBar::new(n as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(indicatif::ProgressStyle::with_template("infer [{bar:30}] {pos}/{len} {per_sec} ETA {eta}").expect("static template").progress_chars("=> "));
+    let start = std::time::Instant::now();
+    let mut stats = Throughput::default();
+    std::thread::scope(|scope| -> Result<()> {
+        let (in_tx, in_rx) = crossbeam_channel::bounded::<Result<StereoSample>>(2);
+        let (out_tx, out_rx) = crossbeam_channel::bounded::<Predicted>(2);
+        scope.spawn(move || {
+            for i in 1..n {
+                let s = ds.get(i).with_context(|| format!("reading pair {}/{n} ({})", i + 1, ds.name()));
+                let failed = s.is_err();
+                if in_tx.send(s).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        let writer = scope.spawn(move || -> Result<()> { out_rx.iter().try_for_each(|r| write_outputs(a, t, r)) });
+        for s in std::iter::once(Ok(first)).chain(in_rx.iter()) {
+            let s = s?;
+            prepare(a, t, p, &s)?;
+            let t0 = std::time::Instant::now();
+            let (disp, right, conf) = predict_sample(a, t, p, &s)?;
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            stats.network_ms.push(ms);
+            bar.suspend(|| eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, ms / 1e3));
+            if out_tx.send(Predicted { sample: s, disp, right, conf }).is_err() {
+                break; // the writer stopped on an error: it is reported below
+            }
+            bar.inc(1);
+        }
+        drop(out_tx);
+        writer.join().map_err(|_| anyhow::anyhow!("the output writer thread panicked"))?
+    })?;
+    bar.finish_and_clear();
+    stats.wall_s = start.elapsed().as_secs_f64();
+    Ok(stats)
 }
 
 /// A confidence map: floats in .pfm/.exr/.npy, 16-bit grey (c · 65535) in .png.
@@ -392,11 +469,8 @@ pub fn run(a: InferArgs) -> Result<()> {
     let first = ds.get(0).with_context(|| format!("reading pair 1/{} ({})", ds.len(), ds.name()))?;
     check_sample(&a, &targets, &first)?;
     let predictor = model::predictor(&a.model)?;
-    run_sample(&a, &targets, &predictor, &first)?;
-    for i in 1..ds.len() {
-        let s = ds.get(i).with_context(|| format!("reading pair {}/{} ({})", i + 1, ds.len(), ds.name()))?;
-        run_sample(&a, &targets, &predictor, &s)?;
-    }
+    let stats = stream(&a, &targets, &predictor, ds.as_ref(), first)?;
     eprintln!("{} pair(s) done", ds.len());
+    println!("{}", stats.summary());
     Ok(())
 }
