@@ -4,9 +4,9 @@
 //! safetensors of the network's variables, or an official PyTorch `.pth`/`.tar` (CFNet).
 
 use anyhow::{bail, Context, Result};
-use smf_core::checkpoint::{Checkpoint, RenameRules};
+use smf_core::checkpoint::Checkpoint;
 use smf_data::{DisparityMap, Image};
-use smf_stereo::{Predictor, SmFormer, StereoConfig};
+use smf_stereo::{Predictor, SmFormer, StereoConfig, TrainedNetwork};
 use smf_vfm::config::Precision;
 use std::path::{Path, PathBuf};
 use tch::nn::VarStore;
@@ -102,28 +102,6 @@ pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     Ok(cfg)
 }
 
-/// The network a training checkpoint was made with: `model` and `maxdisp` of the training
-/// config smf-train stores (as TOML) in the checkpoint's JSON `__run_state__`.
-pub fn trained_network(ck: &Checkpoint) -> Option<(String, Option<i64>)> {
-    let cfg = run_config(ck)?;
-    Some((cfg.get("model")?.as_str()?.to_string(), cfg.get("maxdisp").and_then(toml::Value::as_integer)))
-}
-
-fn run_config(ck: &Checkpoint) -> Option<toml::Table> {
-    let bytes = Vec::<u8>::try_from(ck.get("__run_state__")?).ok()?;
-    let state: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
-    state.get("config")?.as_str()?.parse().ok()
-}
-
-/// The largest disparity the checkpoint's network saw in pre-training (its synthetic scenes'
-/// `pretrain.data.max_disparity`), when the run state records one.
-pub fn trained_range(ck: &Checkpoint) -> Option<f64> {
-    let cfg = run_config(ck)?;
-    let data = cfg.get("pretrain")?.get("data")?;
-    (data.get("kind")?.as_str()? == "synthetic").then_some(())?;
-    data.get("max_disparity")?.as_float()
-}
-
 /// The inference scale and the search range the network runs with (see [`ModelArgs::scale`]).
 fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Option<i64>)> {
     if let Some(s) = args.scale {
@@ -145,17 +123,17 @@ fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Optio
 /// Build the predictor of `args` on its device and load its checkpoint, if any.
 pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     let ck = args.checkpoint.as_deref().map(|p| Checkpoint::open(p).with_context(|| format!("--checkpoint {}", p.display()))).transpose()?;
-    let trained = ck.as_ref().and_then(trained_network);
+    let trained = ck.as_ref().and_then(TrainedNetwork::of);
     let name = match (&args.config, &trained) {
         (Some(c), _) => c.clone(),
-        (None, Some((model, _))) => {
+        (None, Some(TrainedNetwork { model, .. })) => {
             eprintln!("network {model:?} from the checkpoint's run state (override with --config)");
             model.clone()
         }
         (None, None) => "tiny".to_string(),
     };
-    let (scale, range) = scale_and_range(args, ck.as_ref().and_then(trained_range))?;
-    let cfg = config(&name, range.or(trained.and_then(|t| t.1)))?;
+    let (scale, range) = scale_and_range(args, trained.as_ref().and_then(|t| t.trained_range))?;
+    let cfg = config(&name, range.or(trained.and_then(|t| t.maxdisp)))?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
     precision(args, &cfg, device)?;
     if let Some(seed) = args.seed {
@@ -183,17 +161,6 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     Ok(predictor)
 }
 
-/// The renaming that turns `ck` into the network's variable names: training checkpoints keep
-/// only `model.*` (prefix stripped); everything else gets PyTorch's `module.` / BN-counter rules.
-pub fn rules_for(ck: &Checkpoint) -> RenameRules {
-    let training = ck.keys().any(|k| k.starts_with("model.") || k == "__run_state__");
-    if training {
-        RenameRules::pytorch().strip_prefix("model.").keep_only_prefixed()
-    } else {
-        RenameRules::pytorch()
-    }
-}
-
 /// Load `path` strictly into the predictor's variables (a mismatch lists every key at fault).
 pub fn load_weights(predictor: &Predictor, path: &Path) -> smf_core::Result<LoadSummary> {
     load_into(predictor, Checkpoint::open(path)?)
@@ -201,7 +168,7 @@ pub fn load_weights(predictor: &Predictor, path: &Path) -> smf_core::Result<Load
 
 /// Load an opened checkpoint strictly into the predictor's variables.
 pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<LoadSummary> {
-    let (renamed, dropped) = ck.apply(&rules_for(&ck))?;
+    let (renamed, dropped) = ck.apply(&smf_stereo::trained::rename_rules(&ck))?;
     let report = predictor.load_opened(&ck)?;
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
 }

@@ -5,11 +5,21 @@
 //! inference on images of any size.
 //!
 //! ```no_run
-//! use smf_stereo::{Predictor, StereoConfig};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! // a checkpoint of `smf train` knows its network: no config needed
+//! let p = smf_stereo::Predictor::from_checkpoint("runs/default/checkpoints/finetune-best.safetensors", smf_stereo::device("auto")?)?;
+//! let (left, right) = (image::open("im0.png")?.to_rgb8(), image::open("im1.png")?.to_rgb8());
+//! let disparity: Vec<f32> = p.predict_image(&left, &right)?; // row-major, pixels, left view
+//! # Ok(()) }
+//! ```
+//!
+//! Any network by name, with weights from elsewhere (an official CFNet `.pth`, `smf convert`):
+//!
+//! ```no_run
+//! use smf_stereo::{Predictor, RenameRules, StereoConfig};
 //! # fn main() -> smf_stereo::Result<()> {
-//! let cfg = StereoConfig::preset("sam_vit_l")?; // or StereoConfig::load("configs/my.toml")?
-//! let mut p = Predictor::new(&cfg, smf_core::device("auto")?)?;
-//! p.load_checkpoint("smformer.safetensors", &smf_core::RenameRules::pytorch())?;
+//! let mut p = Predictor::new(&StereoConfig::preset("sam_vit_l")?, smf_stereo::device("auto")?)?;
+//! p.load_checkpoint("smformer.safetensors", &RenameRules::pytorch())?;
 //! let (left, right) = (tch::Tensor::rand([3, 375, 1242], tch::kind::FLOAT_CPU), tch::Tensor::rand([3, 375, 1242], tch::kind::FLOAT_CPU));
 //! let disparity = p.predict(&left, &right)?; // [1, 375, 1242], pixels, left view
 //! # Ok(()) }
@@ -29,6 +39,7 @@ pub mod output;
 pub mod predictor;
 pub mod regression;
 pub mod sampler;
+pub mod trained;
 pub mod volume;
 
 pub use config::{BackboneConfig, CostConfig, FeatureConfig, FeatureKind, MlaConfig, ParamGroup, ParamsConfig, StereoConfig};
@@ -37,4 +48,6 @@ pub use head::CostHead;
 pub use model::SmFormer;
 pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};
 pub use predictor::Predictor;
-pub use smf_core::{Backbone, Error, Result};
+pub use smf_core::{device, Backbone, Checkpoint, Error, LoadReport, RenameRules, Result};
+pub use tch::{Device, Tensor};
+pub use trained::TrainedNetwork;

@@ -79,6 +79,50 @@ impl Predictor {
         (at(height), at(width))
     }
 
+    /// The network a training checkpoint (or `smf convert` output with a run state) was made with,
+    /// built on `device` with the checkpoint's weights: no config needed. A checkpoint whose
+    /// search range is beyond the range it was pre-trained on still runs at full resolution here
+    /// (see [`Predictor::with_scale`]).
+    pub fn from_checkpoint(path: impl AsRef<Path>, device: Device) -> Result<Self> {
+        let path = path.as_ref();
+        let mut ck = Checkpoint::open(path)?;
+        let trained = crate::trained::TrainedNetwork::of(&ck).ok_or_else(|| {
+            Error::invalid(path.display().to_string(), "holds no run state naming its network; build it with Predictor::new(&StereoConfig::preset(..)?, device) and load_checkpoint")
+        })?;
+        let mut cfg = StereoConfig::resolve(&trained.model)?;
+        if let Some(d) = trained.maxdisp {
+            cfg.cost.maxdisp = d;
+            cfg.validate()?;
+        }
+        let p = Self::new(&cfg, device)?;
+        ck.apply(&crate::trained::rename_rules(&ck))?;
+        p.load_opened(&ck)?;
+        Ok(p)
+    }
+
+    /// Left-view disparity (px, row-major `height × width`) of two interleaved 8-bit RGB buffers
+    /// (`height × width × 3` bytes each, as `image::RgbImage::as_raw` holds them).
+    pub fn predict_rgb8(&self, left: &[u8], right: &[u8], width: usize, height: usize) -> Result<Vec<f32>> {
+        let tensor = |what: &str, buf: &[u8]| -> Result<Tensor> {
+            if buf.len() != width * height * 3 {
+                return Err(Error::invalid(what, format!("{} bytes, expected {width}x{height}x3 = {}", buf.len(), width * height * 3)));
+            }
+            let t = Tensor::f_from_slice(buf)?.f_view([height as i64, width as i64, 3])?;
+            Ok(t.f_permute([2, 0, 1])?.f_to_kind(Kind::Float)? / 255.0)
+        };
+        let d = self.predict(&tensor("left image", left)?, &tensor("right image", right)?)?;
+        Ok(Vec::try_from(d.f_flatten(0, -1)?.to_device(Device::Cpu))?)
+    }
+
+    /// [`Predictor::predict_rgb8`] of two `image` buffers of one size.
+    pub fn predict_image(&self, left: &image::RgbImage, right: &image::RgbImage) -> Result<Vec<f32>> {
+        if left.dimensions() != right.dimensions() {
+            return Err(Error::invalid("right image", format!("{:?} pixels, the left image has {:?}", right.dimensions(), left.dimensions())));
+        }
+        let (w, h) = left.dimensions();
+        self.predict_rgb8(left.as_raw(), right.as_raw(), w as usize, h as usize)
+    }
+
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
         Self { vs, model, scale: 1.0 }
