@@ -6,6 +6,7 @@
 //! tensors are made only by [`Batch::to_tensors`] on the training thread.
 
 pub mod calib;
+pub mod rectify;
 pub mod formats;
 pub mod types;
 
