@@ -5,7 +5,7 @@
 use crate::depth::{depth_map, write_ply, Geometry};
 use crate::model::{self, ModelArgs};
 use crate::pairs::{self, SplitArg};
-use crate::rectify::warn_if_unrectified;
+use crate::unrectified::warn_if_unrectified;
 use anyhow::{bail, Context, Result};
 use smf_data::formats::{write_disparity, write_png8};
 use smf_data::metrics::{evaluate_map, EvalOptions};

@@ -7,6 +7,7 @@
 //! smf infer --left 'rig/*_L.png' --right 'rig/*_R.png' --out preds/ --format npy
 //! smf infer --dataset kitti2015 --root KITTI --split testing --kitti-submission --out submit/   # submit/disp_0/*.png
 //! smf eval  --dataset kitti2015 --root KITTI --checkpoint C --csv per_image.csv
+//! smf rectify --calib stereo.yml --left raw/left.png --right raw/right.png --out-dir rect/   # rect/im0.png im1.png calib.txt
 //! smf convert --input sam_vit_l_0b3195.pth --output sam_vit_l.safetensors --model sam_vit_l
 //! smf convert --input checkpoint_000019.ckpt --output cfnet.safetensors --config cfnet
 //! ```
@@ -21,6 +22,7 @@ mod pairs;
 mod rectify;
 #[cfg(feature = "train")]
 mod train;
+mod unrectified;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -40,6 +42,8 @@ enum Command {
     Infer(Box<infer::InferArgs>),
     /// Score a checkpoint on a benchmark with the benchmark's own metrics.
     Eval(eval::EvalArgs),
+    /// Undistort and rectify stereo pairs from a rig's calibration (OpenCV, ROS, KITTI, Middlebury files).
+    Rectify(rectify::RectifyArgs),
     /// Convert an official or training checkpoint into our safetensors, listing renamed and dropped keys.
     Convert(convert::ConvertArgs),
     /// Pre-train and/or fine-tune (defaults: tiny network, synthetic scenes, then Motorcycle).
@@ -52,6 +56,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Doctor => println!("{}", smf_core::RuntimeInfo::query()),
         Command::Infer(args) => infer::run(*args)?,
         Command::Eval(args) => eval::run(args)?,
+        Command::Rectify(args) => rectify::run(args)?,
         Command::Convert(args) => convert::run(args)?,
         #[cfg(feature = "train")]
         Command::Train(args) => train::run(args)?,

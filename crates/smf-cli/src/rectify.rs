@@ -1,0 +1,142 @@
+//! `smf rectify`: undistort and rectify stereo pairs from a rig's calibration (OpenCV
+//! FileStorage YAML/XML, a ROS camera_info pair, KITTI calib_cam_to_cam.txt, Middlebury
+//! calib.txt) with Bouguet's algorithm (`smf_data::rectify`, OpenCV's `stereoRectify` with
+//! `CALIB_ZERO_DISPARITY`), and write the rectified PNGs plus the Middlebury `calib.txt` that
+//! `smf infer --depth --calib` reads.
+//!
+//! One pair → `<out-dir>/im0.png`, `im1.png`, `calib.txt`; folders or patterns →
+//! `<out-dir>/left/<name>.png`, `<out-dir>/right/<name>.png` and one `<out-dir>/calib.txt`.
+
+use crate::pairs;
+use crate::unrectified::warn_if_unrectified;
+use anyhow::{bail, Context, Result};
+use smf_data::formats::{read_image, write_png8};
+use smf_data::rectify::{self, KittiCams, Rectification, RectifyMap, StereoCalibration};
+use smf_data::{Dataset, Image, SampleFiles};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `smf rectify`.
+#[derive(Debug, clap::Args)]
+pub struct RectifyArgs {
+    /// Calibration: OpenCV FileStorage .yml/.xml (stereoCalibrate's K1 D1 K2 D2 R T imageSize), the left camera's ROS camera_info .yaml (with --calib-right), KITTI calib_cam_to_cam.txt or Middlebury calib.txt.
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// The right camera's ROS camera_info .yaml (with a ROS --calib).
+    #[arg(long)]
+    pub calib_right: Option<PathBuf>,
+    /// The two cameras of a KITTI calib_cam_to_cam.txt, left,right.
+    #[arg(long, default_value = "02,03", value_parser = parse_cams)]
+    pub kitti_cams: KittiCams,
+    /// Left image, a folder of left images, or a pattern with one '*' in the file name (quote it).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right image, folder (same file names as --left) or pattern ('*' = what matched in --left).
+    #[arg(long)]
+    pub right: PathBuf,
+    /// Output folder: im0.png, im1.png, calib.txt for one pair; left/, right/, calib.txt for many.
+    #[arg(long)]
+    pub out_dir: PathBuf,
+    /// Free scaling as OpenCV's: 0 keeps only valid pixels, 1 keeps every source pixel (black borders); unset = OpenCV's default (-1).
+    #[arg(long, allow_hyphen_values = true)]
+    pub alpha: Option<f64>,
+}
+
+fn parse_cams(s: &str) -> std::result::Result<KittiCams, String> {
+    s.parse()
+}
+
+/// The two maps of a rectification, or none for an already rectified calibration.
+struct Maps {
+    rect: Option<Rectification>,
+    left: Option<RectifyMap>,
+    right: Option<RectifyMap>,
+}
+
+fn maps(c: &StereoCalibration, alpha: Option<f64>) -> Result<Maps> {
+    if c.prerectified {
+        return Ok(Maps { rect: None, left: None, right: None });
+    }
+    let r = rectify::stereo_rectify(c, alpha)?;
+    let map = |k: &rectify::Mat3, d: &rectify::Distortion, rr: &rectify::Mat3, p: &[[f64; 4]; 3]| {
+        rectify::init_undistort_rectify_map(k, d, rr, &Rectification::block(p), c.width, c.height)
+    };
+    let left = map(&c.k1, &c.d1, &r.r1, &r.p1)?;
+    let right = map(&c.k2, &c.d2, &r.r2, &r.p2)?;
+    eprintln!(
+        "rectified rig: f={:.3} px, principal point ({:.3}, {:.3}), baseline {:.6} (the calibration's unit); valid left {:?}, right {:?}",
+        r.p1[0][0], r.p1[0][2], r.p1[1][2], r.baseline(), r.roi1, r.roi2
+    );
+    Ok(Maps { rect: Some(r), left: Some(left), right: Some(right) })
+}
+
+/// Where one pair's rectified views go.
+fn targets(out: &Path, single: bool, s: &SampleFiles) -> (PathBuf, PathBuf) {
+    if single {
+        (out.join("im0.png"), out.join("im1.png"))
+    } else {
+        (out.join("left").join(format!("{}.png", s.name)), out.join("right").join(format!("{}.png", s.name)))
+    }
+}
+
+/// Refuse outputs that would overwrite an input image or the calibration.
+fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, single: bool) -> Result<()> {
+    let key = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut inputs: Vec<PathBuf> = [Some(&a.calib), a.calib_right.as_ref()].into_iter().flatten().map(|p| key(p)).collect();
+    let files: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.files(i).cloned()).collect();
+    inputs.extend(files.iter().flat_map(|s| [key(&s.left), key(&s.right)]));
+    let mut outputs = vec![a.out_dir.join("calib.txt")];
+    outputs.extend(files.iter().flat_map(|s| <[PathBuf; 2]>::from(targets(&a.out_dir, single, s))));
+    for o in outputs {
+        if inputs.contains(&key(&o)) {
+            bail!("--out-dir {}: writing {} would overwrite an input; pick another folder", a.out_dir.display(), o.display());
+        }
+    }
+    Ok(())
+}
+
+fn read_view(c: &StereoCalibration, flag: &str, path: &Path) -> Result<Image> {
+    let img = read_image(path).with_context(|| format!("reading {flag} image {}", path.display()))?;
+    c.check_image_size(&format!("{flag} image {}", path.display()), img.width, img.height)?;
+    Ok(img)
+}
+
+fn write_view(path: &Path, img: &Image) -> Result<()> {
+    write_png8(path, img).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// Rectify one pair and write both views.
+fn rectify_pair(c: &StereoCalibration, m: &Maps, s: &SampleFiles, to: (PathBuf, PathBuf)) -> Result<()> {
+    let (l, r) = (read_view(c, "left", &s.left)?, read_view(c, "right", &s.right)?);
+    let apply = |img: Image, map: &Option<RectifyMap>| match map {
+        Some(m) => rectify::remap_bilinear(&img, m),
+        None => Ok(img),
+    };
+    let (l, r) = (apply(l, &m.left)?, apply(r, &m.right)?);
+    warn_if_unrectified(&s.name, &l, &r);
+    write_view(&to.0, &l)?;
+    write_view(&to.1, &r)
+}
+
+/// Run `smf rectify`.
+pub fn run(a: RectifyArgs) -> Result<()> {
+    let calib = rectify::read_rig(&a.calib, a.calib_right.as_deref(), a.kitti_cams).context("--calib")?;
+    if let Some(alpha) = a.alpha {
+        if !alpha.is_finite() || alpha > 1.0 {
+            bail!("--alpha {alpha}: expected a value in 0..1 (or a negative one for OpenCV's default scaling)");
+        }
+    }
+    let (ds, single) = pairs::from_paths(&a.left, &a.right, None, None)?;
+    check_outputs(&a, ds.as_ref(), single)?;
+    let m = maps(&calib, a.alpha)?;
+    for i in 0..ds.len() {
+        let s = ds.files(i).with_context(|| format!("pair {}/{} has no files", i + 1, ds.len()))?;
+        rectify_pair(&calib, &m, s, targets(&a.out_dir, single, s)).with_context(|| format!("pair {}/{} ({})", i + 1, ds.len(), s.name))?;
+    }
+    let path = a.out_dir.join("calib.txt");
+    let text = rectify::rectified_calib_txt(&calib, m.rect.as_ref());
+    smf_core::fs::atomic_write(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}\n{} pair(s) rectified", path.display(), ds.len());
+    Ok(())
+}
