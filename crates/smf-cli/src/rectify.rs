@@ -129,6 +129,10 @@ pub fn run(a: RectifyArgs) -> Result<()> {
     }
     let (ds, single) = pairs::from_paths(&a.left, &a.right, None, None)?;
     check_outputs(&a, ds.as_ref(), single)?;
+    if let Some(first) = ds.files(0) {
+        // the size check before the maps, which are as large as the calibration says
+        read_view(&calib, "left", &first.left).with_context(|| format!("pair 1/{} ({})", ds.len(), first.name))?;
+    }
     let m = maps(&calib, a.alpha)?;
     for i in 0..ds.len() {
         let s = ds.files(i).with_context(|| format!("pair {}/{} has no files", i + 1, ds.len()))?;

@@ -220,3 +220,42 @@ fn a_left_of_the_first_right_camera_and_a_zero_baseline_are_refused() {
     c.t = [0.0; 3];
     assert!(rectify::stereo_rectify(&c, None).unwrap_err().to_string().contains("no baseline"));
 }
+
+/// Mutated copies (bit flips, truncation, byte insertions; seeded) of every calibration file the
+/// reference wrote: each read returns Ok or Err, never panics.
+#[test]
+fn mutated_calibration_files_never_panic_the_readers() {
+    let (dir, _) = reference();
+    let out = tempfile::tempdir().unwrap();
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move |n: usize| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n.max(1) as u64) as usize
+    };
+    let ros_right = dir.path().join("ros_right.yaml");
+    for name in ["opencv.yml", "opencv.xml", "ros_left.yaml", "kitti_cam_to_cam.txt"] {
+        let seed = std::fs::read(dir.path().join(name)).unwrap();
+        for i in 0..300 {
+            let mut b = seed.clone();
+            for _ in 0..1 + next(4) {
+                let at = next(b.len());
+                match next(4) {
+                    0 => b[at] ^= 1 << next(8),
+                    1 => b.truncate(at),
+                    2 => b.insert(at, [b'[', b']', b':', b'-', b'\n', b'<', b'>', b'9'][next(8)]),
+                    _ => b[at] = b' ',
+                }
+                if b.is_empty() {
+                    b.push(b'x');
+                }
+            }
+            let p = out.path().join(format!("{i}_{name}"));
+            std::fs::write(&p, &b).unwrap();
+            let right = name.starts_with("ros").then_some(ros_right.as_path());
+            let r = std::panic::catch_unwind(|| rectify::read_rig(&p, right, KittiCams::default()).map(|c| rectify::stereo_rectify(&c, Some(0.5)).is_ok()));
+            assert!(r.is_ok(), "{name}: mutation {i} panicked the reader: {:?}", String::from_utf8_lossy(&b));
+        }
+    }
+}

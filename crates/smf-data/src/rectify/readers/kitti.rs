@@ -47,6 +47,9 @@ fn values<'a>(kv: &'a HashMap<String, String>, key: &str, n: usize) -> std::resu
     if v.len() != n {
         return Err(format!("key {key}: {} numbers, expected {n}", v.len()));
     }
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(format!("key {key}: {x} is not finite"));
+    }
     Ok(v)
 }
 

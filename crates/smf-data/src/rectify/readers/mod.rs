@@ -71,6 +71,9 @@ pub(crate) fn mat3(key: &str, shape: (usize, usize), v: &[f64]) -> std::result::
     if shape != (3, 3) || v.len() != 9 {
         return Err(format!("key {key}: expected a 3x3 matrix, got {}x{}", shape.0, shape.1));
     }
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(format!("key {key}: {x} is not finite"));
+    }
     Ok([[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]])
 }
 

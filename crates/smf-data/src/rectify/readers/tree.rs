@@ -145,7 +145,7 @@ pub fn parse_yaml(text: &str) -> Result<Node, String> {
 /// element with child elements is a mapping, else its text is a scalar).
 pub fn parse_xml(text: &str) -> Result<Node, String> {
     let mut rest = skip_misc(text);
-    let (name, node, after) = element(rest)?;
+    let (name, node, after) = element(rest, 0)?;
     rest = skip_misc(after);
     if !rest.is_empty() {
         return Err(format!("text after the closing </{name}>"));
@@ -174,8 +174,14 @@ fn skip_misc(mut s: &str) -> &str {
     }
 }
 
-/// One element at the start of `s`: its name, value and the text after it.
-fn element(s: &str) -> Result<(String, Node, &str), String> {
+/// Elements nest at most this deep (FileStorage files nest 2 or 3 levels).
+const MAX_DEPTH: usize = 32;
+
+/// One element at the start of `s` (at nesting `depth`): its name, value and the text after it.
+fn element(s: &str, depth: usize) -> Result<(String, Node, &str), String> {
+    if depth > MAX_DEPTH {
+        return Err(format!("elements nest more than {MAX_DEPTH} levels deep"));
+    }
     let s = s.strip_prefix('<').ok_or_else(|| format!("expected an element, found {:?}", s.chars().take(20).collect::<String>()))?;
     let close = s.find('>').ok_or("an element's start tag is never closed with '>'")?;
     let tag = &s[..close];
@@ -194,7 +200,7 @@ fn element(s: &str) -> Result<(String, Node, &str), String> {
             return Ok((name, if children.is_empty() { Node::Scalar(String::new()) } else { Node::Map(children) }, after));
         }
         if b.starts_with('<') && !b.starts_with("</") {
-            let (k, v, after) = element(b)?;
+            let (k, v, after) = element(b, depth + 1)?;
             children.push((k, v));
             body = after;
             continue;
