@@ -28,7 +28,7 @@ tasks:
            `smf train`, e.g. --resume, --device cuda)
   teacher  OpenCV SGBM maps for a training config's teacher labels and reference line
            (args: --config F; run by `train` before training)
-  parity   compare the foundation-model encoders with their PyTorch references [sam] [dinov2] [imgfocus] [names]
+  parity   compare the foundation-model encoders with their PyTorch references and the rectification with OpenCV [sam] [dinov2] [imgfocus] [names] [rectify]
   bench    ours vs PyTorch side by side, `bench <name> smf_ms= torch_ms= ratio=` lines (args: smf-bench --help)
   fuzz     mutation-fuzz every file reader, `fuzz <target> seconds= execs= crashes=` lines
            (args: --seconds N per target [default 10], --target NAME, --seed S)
