@@ -167,7 +167,7 @@ fn a_middlebury_calib_txt_is_already_rectified_and_is_carried_over() {
     assert!((back.doffs - m.doffs).abs() < 1e-9 && back.width == m.width && back.height == m.height);
 }
 
-/// `text` with the first line containing `from` replaced by `to` (every line when `all`).
+/// `text` with the first occurrence of `from` replaced by `to` (which must be there).
 fn edit(text: &str, from: &str, to: &str) -> String {
     assert!(text.contains(from), "fixture lacks {from:?}");
     text.replacen(from, to, 1)
@@ -186,6 +186,7 @@ fn bad_calibration_files_are_refused_naming_the_file_and_the_key() {
     let cases: Vec<(&str, String, &str)> = vec![
         ("no_t.yml", edit(&read("opencv.yml"), "T: !!opencv-matrix", "Tx: !!opencv-matrix"), "missing key T"),
         ("k1_shape.yml", edit(&read("opencv.yml"), "rows: 3", "rows: 2"), "K1"),
+        ("skew.yml", edit(&read("opencv.yml"), "data: [ 150., 0., 79.", "data: [ 150., 0.5, 79."), "key K1: a skewed camera matrix"),
         ("no_size.yml", edit(&read("opencv.yml"), "imageSize:", "size:"), "imageSize"),
         ("no_d1.xml", edit(&read("opencv.xml"), "<D1 type_id", "<E1 type_id").replace("</D1>", "</E1>"), "missing key D1"),
         ("bad_number.xml", edit(&read("opencv.xml"), "150.", "15o."), "K1.data"),

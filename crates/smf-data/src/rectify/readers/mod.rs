@@ -77,11 +77,14 @@ pub(crate) fn mat3(key: &str, shape: (usize, usize), v: &[f64]) -> std::result::
     Ok([[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]])
 }
 
-/// A camera matrix: 3×3, positive focal lengths, last row `0 0 1`.
+/// A camera matrix: 3×3, positive focal lengths, no skew, last row `0 0 1`.
 pub(crate) fn camera_matrix(key: &str, shape: (usize, usize), v: &[f64]) -> std::result::Result<Mat3, String> {
     let k = mat3(key, shape, v)?;
     if !(k[0][0] > 0.0 && k[1][1] > 0.0) || k[2] != [0.0, 0.0, 1.0] || k[1][0] != 0.0 {
-        return Err(format!("key {key}: not a camera matrix [fx s cx; 0 fy cy; 0 0 1] with positive focal lengths: {v:?}"));
+        return Err(format!("key {key}: not a camera matrix [fx 0 cx; 0 fy cy; 0 0 1] with positive focal lengths: {v:?}"));
+    }
+    if k[0][1] != 0.0 {
+        return Err(format!("key {key}: a skewed camera matrix (K[0][1] = {}) is not supported (OpenCV's undistortion ignores skew)", k[0][1]));
     }
     Ok(k)
 }
