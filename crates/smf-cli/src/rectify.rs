@@ -1,169 +1,146 @@
-//! A quick check that a pair is rectified: on downscaled grey images, match 5×5 census
-//! signatures along each row for a range of disparities after shifting the right view by
-//! −R..R rows; in a rectified pair no shift beats 0 rows clearly.
+//! `smf rectify`: undistort and rectify stereo pairs from a rig's calibration (OpenCV
+//! FileStorage YAML/XML, a ROS camera_info pair, KITTI calib_cam_to_cam.txt, Middlebury
+//! calib.txt) with Bouguet's algorithm (`smf_data::rectify`, OpenCV's `stereoRectify` with
+//! `CALIB_ZERO_DISPARITY`), and write the rectified PNGs plus the Middlebury `calib.txt` that
+//! `smf infer --depth --calib` reads.
+//!
+//! One pair → `<out-dir>/im0.png`, `im1.png`, `calib.txt`; folders or patterns →
+//! `<out-dir>/left/<name>.png`, `<out-dir>/right/<name>.png` and one `<out-dir>/calib.txt`.
 
-use smf_data::Image;
+use crate::pairs;
+use crate::unrectified::warn_if_unrectified;
+use anyhow::{bail, Context, Result};
+use smf_data::formats::{read_image, write_png8};
+use smf_data::rectify::{self, KittiCams, Rectification, RectifyMap, StereoCalibration};
+use smf_data::{Dataset, Image, SampleFiles};
+use std::path::{Path, PathBuf};
 
-/// Rows (at the downscaled size) tried either way.
-const MAX_SHIFT: i64 = 4;
-/// A shift must lower the matching cost below this fraction of the 0-row cost to count.
-const CLEAR_WIN: f64 = 0.85;
-/// Width the check downsamples to (at most).
-const WORK_WIDTH: usize = 160;
-
-/// The outcome: the matching cost per row shift and the best shift in full-resolution rows.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RowShiftCheck {
-    /// `(shift in full-resolution rows, mean census cost)` for each shift tried.
-    pub costs: Vec<(i64, f64)>,
-    /// The best shift (full-resolution rows; positive = the right view is lower).
-    pub best_shift: i64,
-    /// True when a non-zero shift wins clearly.
-    pub unrectified: bool,
+/// Arguments of `smf rectify`.
+#[derive(Debug, clap::Args)]
+pub struct RectifyArgs {
+    /// Calibration: OpenCV FileStorage .yml/.xml (stereoCalibrate's K1 D1 K2 D2 R T imageSize), the left camera's ROS camera_info .yaml (with --calib-right), KITTI calib_cam_to_cam.txt or Middlebury calib.txt.
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// The right camera's ROS camera_info .yaml (with a ROS --calib).
+    #[arg(long)]
+    pub calib_right: Option<PathBuf>,
+    /// The two cameras of a KITTI calib_cam_to_cam.txt, left,right.
+    #[arg(long, default_value = "02,03", value_parser = parse_cams)]
+    pub kitti_cams: KittiCams,
+    /// Left image, a folder of left images, or a pattern with one '*' in the file name (quote it).
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right image, folder (same file names as --left) or pattern ('*' = what matched in --left).
+    #[arg(long)]
+    pub right: PathBuf,
+    /// Output folder: im0.png, im1.png, calib.txt for one pair; left/, right/, calib.txt for many.
+    #[arg(long)]
+    pub out_dir: PathBuf,
+    /// Free scaling as OpenCV's: 0 keeps only valid pixels, 1 keeps every source pixel (black borders); unset = OpenCV's default (-1).
+    #[arg(long, allow_hyphen_values = true)]
+    pub alpha: Option<f64>,
 }
 
-/// Grey image box-averaged by `s`.
-fn grey_downscaled(img: &Image, s: usize) -> (Vec<f32>, usize, usize) {
-    let (w, h) = (img.width / s, img.height / s);
-    let mut out = vec![0.0; w * h];
-    for y in 0..h * s {
-        for x in 0..w * s {
-            let p = &img.data[(y * img.width + x) * img.channels..][..img.channels];
-            out[(y / s) * w + x / s] += p.iter().sum::<f32>() / img.channels as f32;
-        }
+fn parse_cams(s: &str) -> std::result::Result<KittiCams, String> {
+    s.parse()
+}
+
+/// The two maps of a rectification, or none for an already rectified calibration.
+struct Maps {
+    rect: Option<Rectification>,
+    left: Option<RectifyMap>,
+    right: Option<RectifyMap>,
+}
+
+fn maps(c: &StereoCalibration, alpha: Option<f64>) -> Result<Maps> {
+    if c.prerectified {
+        return Ok(Maps { rect: None, left: None, right: None });
     }
-    let n = (s * s) as f32;
-    out.iter_mut().for_each(|v| *v /= n);
-    (out, w, h)
-}
-
-/// 5×5 census signature (24 bits) of every pixel; borders get 0.
-fn census(g: &[f32], w: usize, h: usize) -> Vec<u32> {
-    let mut out = vec![0u32; w * h];
-    for y in 2..h.saturating_sub(2) {
-        for x in 2..w.saturating_sub(2) {
-            let c = g[y * w + x];
-            let mut bits = 0u32;
-            for dy in -2i64..=2 {
-                for dx in -2i64..=2 {
-                    if dy != 0 || dx != 0 {
-                        let v = g[(y as i64 + dy) as usize * w + (x as i64 + dx) as usize];
-                        bits = (bits << 1) | u32::from(v < c);
-                    }
-                }
-            }
-            out[y * w + x] = bits;
-        }
-    }
-    out
-}
-
-/// Mean over interior pixels of the best (over disparities) 3×3-summed Hamming cost with the
-/// right view shifted by `shift` rows.
-fn shift_cost(l: &[u32], r: &[u32], w: usize, h: usize, shift: i64, max_d: usize) -> f64 {
-    let margin = 3 + MAX_SHIFT as usize;
-    let ham = |x: usize, y: usize, d: usize| -> u32 {
-        let yr = (y as i64 + shift) as usize;
-        (l[y * w + x] ^ r[yr * w + x - d]).count_ones()
+    let r = rectify::stereo_rectify(c, alpha)?;
+    let map = |k: &rectify::Mat3, d: &rectify::Distortion, rr: &rectify::Mat3, p: &[[f64; 4]; 3]| {
+        rectify::init_undistort_rectify_map(k, d, rr, &Rectification::block(p), c.width, c.height)
     };
-    let (mut total, mut n) = (0.0, 0usize);
-    for y in margin..h.saturating_sub(margin) {
-        for x in (margin + max_d)..w.saturating_sub(margin) {
-            let best = (0..max_d)
-                .map(|d| {
-                    let mut s = 0;
-                    for oy in 0..3 {
-                        for ox in 0..3 {
-                            s += ham(x + ox - 1, y + oy - 1, d);
-                        }
-                    }
-                    s
-                })
-                .min()
-                .unwrap_or(0);
-            total += best as f64;
-            n += 1;
-        }
-    }
-    if n == 0 {
-        f64::NAN
+    let left = map(&c.k1, &c.d1, &r.r1, &r.p1)?;
+    let right = map(&c.k2, &c.d2, &r.r2, &r.p2)?;
+    eprintln!(
+        "rectified rig: f={:.3} px, principal point ({:.3}, {:.3}), baseline {:.6} (the calibration's unit); valid left {:?}, right {:?}",
+        r.p1[0][0], r.p1[0][2], r.p1[1][2], r.baseline(), r.roi1, r.roi2
+    );
+    Ok(Maps { rect: Some(r), left: Some(left), right: Some(right) })
+}
+
+/// Where one pair's rectified views go.
+fn targets(out: &Path, single: bool, s: &SampleFiles) -> (PathBuf, PathBuf) {
+    if single {
+        (out.join("im0.png"), out.join("im1.png"))
     } else {
-        total / n as f64
+        (out.join("left").join(format!("{}.png", s.name)), out.join("right").join(format!("{}.png", s.name)))
     }
 }
 
-/// Run the check on a pair of equal size; `None` when the images are too small to tell.
-pub fn check(left: &Image, right: &Image) -> Option<RowShiftCheck> {
-    let s = left.width.div_ceil(WORK_WIDTH).max(1);
-    let (gl, w, h) = grey_downscaled(left, s);
-    let (gr, _, _) = grey_downscaled(right, s);
-    let max_d = (w / 3).max(1);
-    if h < 2 * (3 + MAX_SHIFT as usize) + 8 || w < 2 * (3 + MAX_SHIFT as usize) + max_d + 8 {
-        return None;
-    }
-    let (cl, cr) = (census(&gl, w, h), census(&gr, w, h));
-    let costs: Vec<(i64, f64)> = (-MAX_SHIFT..=MAX_SHIFT).map(|k| (k * s as i64, shift_cost(&cl, &cr, w, h, k, max_d))).collect();
-    let zero = costs.iter().find(|(k, _)| *k == 0).map(|c| c.1)?;
-    let (best_shift, best) = costs.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
-    let unrectified = best_shift != 0 && best < CLEAR_WIN * zero;
-    Some(RowShiftCheck { costs, best_shift, unrectified })
-}
-
-/// Print a warning for `name` when the pair looks unrectified.
-pub fn warn_if_unrectified(name: &str, left: &Image, right: &Image) {
-    if let Some(c) = check(left, right) {
-        if c.unrectified {
-            eprintln!(
-                "warning: {name}: the pair looks unrectified: the right view matches best {} rows {} (a clear vertical offset); \
-                 rectify the images first, stereo matching assumes horizontal epipolar lines",
-                c.best_shift.abs(),
-                if c.best_shift > 0 { "lower" } else { "higher" }
-            );
+/// Refuse outputs that would overwrite an input image or the calibration.
+fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, single: bool) -> Result<()> {
+    let key = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut inputs: Vec<PathBuf> = [Some(&a.calib), a.calib_right.as_ref()].into_iter().flatten().map(|p| key(p)).collect();
+    let files: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.files(i).cloned()).collect();
+    inputs.extend(files.iter().flat_map(|s| [key(&s.left), key(&s.right)]));
+    let mut outputs = vec![a.out_dir.join("calib.txt")];
+    outputs.extend(files.iter().flat_map(|s| <[PathBuf; 2]>::from(targets(&a.out_dir, single, s))));
+    for o in outputs {
+        if inputs.contains(&key(&o)) {
+            bail!("--out-dir {}: writing {} would overwrite an input; pick another folder", a.out_dir.display(), o.display());
         }
     }
+    Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+fn read_view(c: &StereoCalibration, flag: &str, path: &Path) -> Result<Image> {
+    let img = read_image(path).with_context(|| format!("reading {flag} image {}", path.display()))?;
+    c.check_image_size(&format!("{flag} image {}", path.display()), img.width, img.height)?;
+    Ok(img)
+}
 
-    fn motorcycle() -> (Image, Image) {
-        let dir = smf_core::workspace_root().join("data/motorcycle");
-        let read = |f: &str| smf_data::formats::read_image(dir.join(f)).unwrap();
-        (read("im0.png"), read("im1.png"))
-    }
+fn write_view(path: &Path, img: &Image) -> Result<()> {
+    write_png8(path, img).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
 
-    /// The right view moved down by `rows` (top rows repeat the first row).
-    fn shifted_down(img: &Image, rows: usize) -> Image {
-        let mut out = img.clone();
-        let row = img.width * img.channels;
-        for y in 0..img.height {
-            let src = y.saturating_sub(rows);
-            out.data[y * row..(y + 1) * row].copy_from_slice(&img.data[src * row..(src + 1) * row]);
+/// Rectify one pair and write both views.
+fn rectify_pair(c: &StereoCalibration, m: &Maps, s: &SampleFiles, to: (PathBuf, PathBuf)) -> Result<()> {
+    let (l, r) = (read_view(c, "left", &s.left)?, read_view(c, "right", &s.right)?);
+    let apply = |img: Image, map: &Option<RectifyMap>| match map {
+        Some(m) => rectify::remap_bilinear(&img, m),
+        None => Ok(img),
+    };
+    let (l, r) = (apply(l, &m.left)?, apply(r, &m.right)?);
+    warn_if_unrectified(&s.name, &l, &r);
+    write_view(&to.0, &l)?;
+    write_view(&to.1, &r)
+}
+
+/// Run `smf rectify`.
+pub fn run(a: RectifyArgs) -> Result<()> {
+    let calib = rectify::read_rig(&a.calib, a.calib_right.as_deref(), a.kitti_cams).context("--calib")?;
+    if let Some(alpha) = a.alpha {
+        if !alpha.is_finite() || alpha > 1.0 {
+            bail!("--alpha {alpha}: expected a value in 0..1 (or a negative one for OpenCV's default scaling)");
         }
-        out
     }
-
-    #[test]
-    fn the_real_motorcycle_pair_is_rectified_and_a_shifted_copy_is_not() {
-        let (l, r) = motorcycle();
-        let c = check(&l, &r).unwrap();
-        assert!(!c.unrectified && c.best_shift == 0, "{c:?}");
-        let c = check(&l, &shifted_down(&r, 9)).unwrap();
-        assert!(c.unrectified, "{c:?}");
-        assert!((5..=15).contains(&c.best_shift), "{c:?}");
+    let (ds, single) = pairs::from_paths(&a.left, &a.right, None, None)?;
+    check_outputs(&a, ds.as_ref(), single)?;
+    if let Some(first) = ds.files(0) {
+        // the size check before the maps, which are as large as the calibration says
+        read_view(&calib, "left", &first.left).with_context(|| format!("pair 1/{} ({})", ds.len(), first.name))?;
     }
-
-    #[test]
-    fn a_small_crop_still_tells_a_few_rows_of_offset() {
-        let (l, r) = motorcycle();
-        let crop = smf_data::Crop { x: 160, y: 120, width: 189, height: 128 };
-        let (l, r) = (l.crop(crop).unwrap(), r.crop(crop).unwrap());
-        let c = check(&l, &r).unwrap();
-        assert!(!c.unrectified && c.best_shift == 0, "{c:?}");
-        let c = check(&l, &shifted_down(&r, 6)).unwrap();
-        assert!(c.unrectified && c.best_shift == 6, "{c:?}");
-        let c = check(&shifted_down(&l, 6), &r).unwrap();
-        assert!(c.unrectified && c.best_shift == -6, "{c:?}");
+    let m = maps(&calib, a.alpha)?;
+    for i in 0..ds.len() {
+        let s = ds.files(i).with_context(|| format!("pair {}/{} has no files", i + 1, ds.len()))?;
+        rectify_pair(&calib, &m, s, targets(&a.out_dir, single, s)).with_context(|| format!("pair {}/{} ({})", i + 1, ds.len(), s.name))?;
     }
+    let path = a.out_dir.join("calib.txt");
+    let text = rectify::rectified_calib_txt(&calib, m.rect.as_ref());
+    smf_core::fs::atomic_write(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}\n{} pair(s) rectified", path.display(), ds.len());
+    Ok(())
 }
