@@ -137,7 +137,7 @@ fn fine_tuning_validates_on_a_folder_without_ground_truth_and_keeps_the_best_by_
 fn photometric_best_needs_label_free_evaluation() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");
-    std::fs::write(&path, "[eval]\nname = \"x\"\nbest_by = \"photometric\"\n[eval.data]\nkind = \"folder\"\nroot = \"v\"\n").unwrap();
+    std::fs::write(&path, "[eval]\nname = \"x\"\nlabel_free = false\nbest_by = \"photometric\"\n[eval.data]\nkind = \"folder\"\nroot = \"v\"\n").unwrap();
     let err = TrainConfig::load(Some(&path)).unwrap_err().to_string();
     assert!(err.contains("label_free") && err.contains("bad.toml"), "{err}");
 }
