@@ -10,11 +10,13 @@
 //! smf rectify --calib stereo.yml --left raw/left.png --right raw/right.png --out-dir rect/   # rect/im0.png im1.png calib.txt
 //! smf convert --input sam_vit_l_0b3195.pth --output sam_vit_l.safetensors --model sam_vit_l
 //! smf convert --input checkpoint_000019.ckpt --output cfnet.safetensors --config cfnet
+//! smf export --checkpoint C --format torchscript --height 512 --width 768 --out smformer.pt
 //! ```
 
 mod convert;
 mod depth;
 mod eval;
+mod export;
 mod infer;
 mod label_free;
 mod memory;
@@ -45,6 +47,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Undistort and rectify stereo pairs from a rig's calibration (OpenCV, ROS, KITTI, Middlebury files).
     Rectify(rectify::RectifyArgs),
+    /// Export the network as TorchScript (traced from the Rust network) or ONNX.
+    Export(Box<export::ExportArgs>),
     /// Convert an official or training checkpoint into our safetensors, listing renamed and dropped keys.
     Convert(convert::ConvertArgs),
     /// Pre-train and/or fine-tune (defaults: the main job — the shipped `dinov2_vit_s` adapted to Motorcycle without labels; `--print-defaults`).
@@ -59,6 +63,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args)?,
         Command::Rectify(args) => rectify::run(args)?,
         Command::Convert(args) => convert::run(args)?,
+        Command::Export(args) => export::run(*args)?,
         #[cfg(feature = "train")]
         Command::Train(args) => train::run(args)?,
     }

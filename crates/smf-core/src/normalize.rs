@@ -8,8 +8,11 @@ pub const IMAGENET_MEAN: [f64; 3] = [0.485, 0.456, 0.406];
 /// ImageNet channel standard deviations (RGB, on 0..1).
 pub const IMAGENET_STD: [f64; 3] = [0.229, 0.224, 0.225];
 
+/// `[1, 3, 1, 1]` of `v` in `like`'s kind and device, made by `full` (a tensor copied from host
+/// memory would be recorded by the TorchScript tracer as zeros: `smf export` traces through this).
 fn channel_vector(v: [f64; 3], like: &Tensor) -> Tensor {
-    Tensor::from_slice(&v).to_kind(like.kind()).to_device(like.device()).view([1, 3, 1, 1])
+    let opts = (like.kind(), like.device());
+    Tensor::cat(&v.map(|c| Tensor::full([1, 1, 1, 1], c, opts)), 1)
 }
 
 /// `[B, 3, H, W]` RGB in 0..1 → ImageNet-normalised.

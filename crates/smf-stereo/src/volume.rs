@@ -28,10 +28,30 @@ pub fn groupwise_correlation(a: &Tensor, b: &Tensor, groups: i64) -> Result<Tens
     Ok(grouped(&a.f_mul(b)?, groups)?.f_mean_dim(2, false, Kind::Float)?)
 }
 
-/// Whether autograd records ops on any of `ts`; then results are copied into volume slices (which
-/// autograd tracks, as `vol[..] = x` in PyTorch), otherwise some ops write into them directly.
+thread_local! {
+    /// Set by [`functional`]: build volumes by concatenation only, no writes into slices.
+    static FUNCTIONAL: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Run `f` with the volumes built from pure (out-of-place) ops: what the TorchScript tracer needs
+/// (it does not follow `out=` writes into views of an uninitialised volume, whose values would be
+/// garbage in the traced graph). The same numbers, more memory.
+pub fn functional<T>(f: impl FnOnce() -> T) -> T {
+    let before = FUNCTIONAL.with(|c| c.replace(true));
+    let out = f();
+    FUNCTIONAL.with(|c| c.set(before));
+    out
+}
+
+fn is_functional() -> bool {
+    FUNCTIONAL.with(std::cell::Cell::get)
+}
+
+/// Whether autograd records ops on any of `ts` (or [`functional`] is on); then results are copied
+/// into volume slices (which autograd tracks, as `vol[..] = x` in PyTorch) or concatenated,
+/// otherwise some ops write into them directly.
 fn tracked(ts: &[&Tensor]) -> bool {
-    ts.iter().any(|t| t.requires_grad())
+    is_functional() || ts.iter().any(|t| t.requires_grad())
 }
 
 /// Copy `src` into the view `dst`.
@@ -128,9 +148,19 @@ pub fn warped_volume(gw: (&Tensor, &Tensor), concat: (&Tensor, &Tensor), samples
         let spread = t.unsqueeze(2).expand([b, ch, n, h, w], false);
         Ok(spread.f_gather(4, &idx.narrow(2, k0, n).expand([b, ch, n, h, w], false), false)?)
     };
+    let step = chunk_len(b, c, h, w, k);
+    if is_functional() {
+        let mut corr = Vec::new();
+        for k0 in (0..k).step_by(step as usize) {
+            let n = step.min(k - k0);
+            let prod = gather(gw.1, k0, n)? * gw.0.unsqueeze(2);
+            corr.push(grouped(&prod, groups)?.f_mean_dim(2, false, Kind::Float)? * mask.narrow(2, k0, n));
+        }
+        let parts = [Tensor::f_cat(&corr, 2)?, concat.0.unsqueeze(2).expand([b, cc, k, h, w], false), gather(concat.1, 0, k)? * &mask, samples.unsqueeze(1).to_kind(Kind::Float)];
+        return Ok(Tensor::f_cat(&parts, 1)?);
+    }
     let vol = Tensor::f_empty([b, groups + 2 * cc + 1, k, h, w], (Kind::Float, gw.0.device()))?;
     let gwc = vol.narrow(1, 0, groups);
-    let step = chunk_len(b, c, h, w, k);
     for k0 in (0..k).step_by(step as usize) {
         let n = step.min(k - k0);
         let mut warped = gather(gw.1, k0, n)?;

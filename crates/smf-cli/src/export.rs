@@ -1,0 +1,101 @@
+//! `smf export`: the network as a TorchScript module traced from the Rust network itself (tch's
+//! tracer over our modules; the weights become the module's constants), for `torch.jit.load`,
+//! libtorch C++ and anything that reads TorchScript. (ONNX, from that module through PyTorch's
+//! exporter, is not here yet: the TorchScript-based exporter of torch 2.11 fails on the traced
+//! graph.)
+//!
+//! The exported graph takes two raw RGB tensors `[B, 3, H, W]`, float32 in 0..1 (normalisation is
+//! inside), H and W the export size, and returns the left-view disparity `[B, H, W]` in pixels.
+
+use crate::model::{self, ModelArgs};
+use anyhow::{bail, Context, Result};
+use smf_core::imagenet_normalize;
+use smf_stereo::{Predictor, StereoConfig};
+use std::path::{Path, PathBuf};
+use tch::{CModule, Kind, Tensor};
+
+/// Export formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// TorchScript (`.pt`), traced from the Rust network.
+    Torchscript,
+}
+
+/// Arguments of `smf export`.
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// What to write.
+    #[arg(long, value_enum)]
+    pub format: ExportFormat,
+    /// Input height (a multiple of 32).
+    #[arg(long)]
+    pub height: i64,
+    /// Input width (a multiple of 32).
+    #[arg(long)]
+    pub width: i64,
+    /// The file to write (.pt).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The network.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// Refuse sizes the network cannot run at unpadded.
+fn check_size(h: i64, w: i64) -> Result<()> {
+    let m = StereoConfig::INPUT_MULTIPLE;
+    if h < 64 || w < 64 || h % m != 0 || w % m != 0 {
+        bail!("--height {h} --width {w}: the exported graph runs unpadded, so both must be multiples of {m} and at least 64 (pad or resize your images to such a size)");
+    }
+    Ok(())
+}
+
+/// Trace the predictor's eval-mode network on `[1, 3, h, w]` inputs.
+pub fn trace(p: &Predictor, h: i64, w: i64) -> Result<CModule> {
+    let opts = (Kind::Float, p.device());
+    let inputs = [Tensor::rand([1, 3, h, w], opts), Tensor::rand([1, 3, h, w], opts)];
+    // the tracer records the weights as constants, which must not require a gradient
+    for (_, v) in p.var_store().variables() {
+        let _ = v.shallow_clone().set_requires_grad(false);
+    }
+    let model = p.model();
+    let mut failure = None;
+    let module = tch::no_grad(|| {
+        CModule::create_by_tracing("SMFormer", "forward", &inputs, &mut |x: &[Tensor]| match smf_stereo::volume::functional(|| model.forward_t(&imagenet_normalize(&x[0]), &imagenet_normalize(&x[1]), false)) {
+            Ok(out) => vec![out.disparity],
+            Err(e) => {
+                failure = Some(e);
+                vec![x[0].zeros_like()]
+            }
+        })
+    })
+    .context("tracing the network")?;
+    if let Some(e) = failure {
+        return Err(e).context("tracing the network");
+    }
+    Ok(module)
+}
+
+fn save(module: &CModule, path: &Path) -> Result<()> {
+    smf_core::fs::atomic_write_with(path, |tmp| module.save(tmp).map_err(|e| smf_core::Error::invalid(tmp.display().to_string(), e.to_string()))).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Run `smf export`.
+pub fn run(a: ExportArgs) -> Result<()> {
+    check_size(a.height, a.width)?;
+    let want = match a.format {
+        ExportFormat::Torchscript => "pt",
+    };
+    if a.out.extension().and_then(|e| e.to_str()) != Some(want) {
+        bail!("--out {}: a {:?} export is written to a .{want} file", a.out.display(), a.format);
+    }
+    if a.out.is_dir() {
+        bail!("--out {}: is a folder; name the file to write", a.out.display());
+    }
+    let p = model::predictor(&a.model)?;
+    let (h, w) = (a.height, a.width);
+    let module = model::guard("the traced pair", w as usize, h as usize, || trace(&p, h, w).map_err(|e| smf_core::Error::invalid("tracing", format!("{e:#}"))))?;
+    save(&module, &a.out)?;
+    eprintln!("wrote {} ({:?}, input 2 x [B, 3, {}, {}] RGB in 0..1, output [B, {}, {}] disparity px)", a.out.display(), a.format, a.height, a.width, a.height, a.width);
+    Ok(())
+}

@@ -1,0 +1,44 @@
+"""Run an `smf export` file on a pair and compare it with `smf infer`'s disparity of that pair.
+
+usage: export_check.py EXPORT.pt LEFT.png RIGHT.png REFERENCE.pfm
+
+Prints `export runtime=torchscript max_abs_err=<x> max_rel_err=<y> moved=<share>`
+(moved: the share of pixels more than 1e-4 of the reference's largest value away from it).
+"""
+import sys
+
+import numpy as np
+from PIL import Image
+
+
+def read_pfm(path):
+    with open(path, "rb") as f:
+        assert f.readline().strip() == b"Pf"
+        w, h = map(int, f.readline().split())
+        scale = float(f.readline())
+        data = np.fromfile(f, "<f4" if scale < 0 else ">f4").reshape(h, w)
+    return data[::-1].copy()
+
+
+def rgb(path):
+    a = np.asarray(Image.open(path).convert("RGB"), dtype=np.float32) / 255.0
+    return np.ascontiguousarray(a.transpose(2, 0, 1)[None])
+
+
+def main():
+    model, left, right, ref = sys.argv[1:5]
+    l, r = rgb(left), rgb(right)
+    import torch
+
+    m = torch.jit.load(model, map_location="cpu").eval()
+    with torch.no_grad():
+        got = m(torch.from_numpy(l), torch.from_numpy(r))[0].numpy()
+    runtime = "torchscript"
+    want = read_pfm(ref)
+    err = np.abs(got - want)
+    top = np.abs(want).max()
+    print(f"export runtime={runtime} max_abs_err={err.max():.3e} max_rel_err={err.max() / top:.3e} moved={(err > 1e-4 * top).mean():.5f}")
+
+
+if __name__ == "__main__":
+    main()
