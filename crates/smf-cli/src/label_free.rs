@@ -11,7 +11,6 @@ use smf_data::{Dataset, Image};
 use smf_losses::LabelFreeMetrics;
 use smf_stereo::Predictor;
 use std::sync::Arc;
-use tch::Tensor;
 
 const CSV_HEADER: &str = "name,photometric,lr_within_1px,lr_within_3px,valid,smoothness";
 
@@ -26,13 +25,9 @@ fn pairs_of(a: &EvalArgs) -> Result<(Arc<dyn Dataset>, ModelArgs)> {
     Ok((pairs::open_dataset(&kind, root, a.split)?, model_args))
 }
 
-fn tensor(img: &Image) -> Result<Tensor> {
-    Ok(Tensor::f_from_slice(&img.to_chw())?.f_view([1, 3, img.height as i64, img.width as i64])?)
-}
-
 /// The label-free numbers of one pair.
 pub fn score_pair(p: &Predictor, left: &Image, right: &Image) -> smf_core::Result<LabelFreeMetrics> {
-    let (l, r) = (tensor(left).map_err(|e| smf_core::Error::invalid("left image", e.to_string()))?, tensor(right).map_err(|e| smf_core::Error::invalid("right image", e.to_string()))?);
+    let (l, r) = (model::image_tensor("left image", left)?.unsqueeze(0), model::image_tensor("right image", right)?.unsqueeze(0));
     let (dl, dr) = p.predict_both(&l, &r)?;
     let dev = tch::Device::Cpu;
     smf_losses::label_free_metrics(&l, &r, &dl.to_device(dev), &dr.to_device(dev))

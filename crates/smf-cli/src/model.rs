@@ -235,7 +235,7 @@ fn torch_message(msg: &str) -> &str {
 }
 
 /// `[3, H, W]` float tensor of an RGB image in 0..1.
-fn image_tensor(what: &str, img: &Image) -> smf_core::Result<Tensor> {
+pub fn image_tensor(what: &str, img: &Image) -> smf_core::Result<Tensor> {
     if img.channels != 3 {
         return Err(smf_core::Error::invalid(what, format!("expected an RGB image, got {} channels", img.channels)));
     }
