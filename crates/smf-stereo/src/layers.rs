@@ -124,9 +124,29 @@ impl Conv {
     }
 }
 
+/// PyTorch's CPU convolution picks its slow im2col kernel (`slow_conv3d`, up to 7× slower than
+/// oneDNN forward and backward) for a float batch of one whose `C·D·H` is at most 20480 (torch 2.11,
+/// `ConvParams::use_mkldnn`): CFNet's cost volumes at batch 1 (fine-tuning, inference) all are.
+/// The test does not look at W, so when `C·W·H` is above the limit the volume is run with D and W
+/// swapped (and the kernel with them): the same convolution, on the fast kernel.
+fn swap_depth_and_width(x: &Tensor) -> bool {
+    const NATIVE_MAX: i64 = 20480;
+    let size = x.size();
+    let [n, c, d, h, w] = size[..] else { return false };
+    x.device() == tch::Device::Cpu && x.kind() == Kind::Float && n == 1 && c * d * h <= NATIVE_MAX && c * w * h > NATIVE_MAX
+}
+
 impl Conv {
     /// This convolution's geometry with another weight and an optional bias (a folded norm).
     fn run(&self, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
+        if self.spec.rank == Rank::D3 && swap_depth_and_width(x) {
+            let y = self.run_as_is(&x.transpose(2, 4).contiguous(), &weight.transpose(2, 4), bias);
+            return y.transpose(2, 4).contiguous();
+        }
+        self.run_as_is(x, weight, bias)
+    }
+
+    fn run_as_is(&self, x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> Tensor {
         let s = &self.spec;
         match (s.rank, s.transposed) {
             (Rank::D2, false) => x.conv2d(weight, bias, [s.stride; 2], [s.pad; 2], [1; 2], 1),
@@ -328,6 +348,34 @@ mod tests {
         // trainable: iconv5 conv + bn (3) + classif0 (conv, bn w, bn b, conv) = 7; combine3 adds none
         assert_eq!(vs.trainable_variables().len(), 7);
         assert_eq!(vs.variables()["classif0.2.weight"].size(), [1, 4, 3, 3, 3]);
+    }
+
+    /// A batch-one cost volume that PyTorch would send to its slow kernel runs with D and W swapped:
+    /// the same values and gradients as the unswapped convolution (plain and transposed).
+    #[test]
+    fn swapped_volumes_convolve_like_the_original() {
+        tch::manual_seed(3);
+        let x = Tensor::randn([1, 8, 6, 32, 112], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+        assert!(swap_depth_and_width(&x), "8·6·32 ≤ 20480 < 8·112·32");
+        assert!(!swap_depth_and_width(&Tensor::zeros([2, 8, 6, 32, 112], (Kind::Float, Device::Cpu))), "batch 2 is already fast");
+        assert!(!swap_depth_and_width(&Tensor::zeros([1, 8, 6, 32, 8], (Kind::Float, Device::Cpu))), "nothing to gain");
+        for spec in [ConvSpec::d3(8, 4, 3, 1, 1), ConvSpec::d3(8, 4, 3, 2, 1), ConvSpec::up3(8, 4)] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let conv = Conv::new(vs.root(), spec);
+            let grads = |swapped: bool| {
+                let y = if swapped { conv.run(&x, &conv.weight, None) } else { conv.run_as_is(&x, &conv.weight, None) };
+                let (gx, gw) = {
+                    let g = Tensor::run_backward(&[(&y * &y).sum(Kind::Float)], &[&x, &conv.weight], false, false);
+                    (g[0].shallow_clone(), g[1].shallow_clone())
+                };
+                [y.detach(), gx, gw]
+            };
+            for (a, b) in grads(true).iter().zip(grads(false).iter()) {
+                assert_eq!(a.size(), b.size(), "{spec:?}");
+                let rel = (a - b).abs().max().double_value(&[]) / b.abs().max().double_value(&[]);
+                assert!(rel < 1e-5, "{spec:?}: relative difference {rel}");
+            }
+        }
     }
 
     #[test]
