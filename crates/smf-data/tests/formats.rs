@@ -180,3 +180,13 @@ fn reads_half_float_rgb_exr_through_its_red_channel() {
     assert_eq!(d.data[2 * 6 + 3], 3.0 * 1.5 + 20.0);
     assert_eq!(d.valid_count(), 24);
 }
+
+/// Found by `cargo xtask fuzz --target exr` (saved by smf-fuzz as the input that killed it): a
+/// tiled EXR whose data window is 16777216 × 16777223 pixels made the `exr` crate abort the
+/// process on a 1.1 PB allocation. It is now refused from its header, naming the file.
+#[test]
+fn an_exr_with_a_huge_data_window_is_refused_not_allocated() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz_exr_huge_data_window.exr");
+    let e = read_disparity(&p).unwrap_err().to_string();
+    assert!(e.contains("fuzz_exr_huge_data_window.exr") && e.contains("16777216 x 16777223"), "{e}");
+}

@@ -1,9 +1,12 @@
-//! `smf-fuzz [--seconds N] [--target NAME] [--seed S]`: mutation fuzzing of every file reader of
+//! `smf-fuzz [--seconds N] [--target NAME] [--seed S] [--work-dir DIR] [--crash-dir DIR]`: mutation fuzzing of every file reader of
 //! smf — PNG16 (KITTI), JPEG / PNG images, PFM, EXR, NPY, safetensors, PyTorch zip pickles,
 //! calib.txt, training and network TOML configs. Each target starts from valid files written by
 //! our own writers and mutates them (bit flips, interesting bytes, truncation, chunk copies and
 //! insertions, driven by a seeded ChaCha RNG); every reader must return `Ok` or `Err`, never
-//! panic. A panicking input is saved under `fuzz-crashes/` and the run exits 1. Prints one
+//! panic. A panicking input is saved under `fuzz-crashes/` and the run exits 1. An input that kills
+//! the process (an abort on a huge allocation, a stack overflow) cannot be caught: each input is
+//! executed from `target/fuzz-inflight/` (`--work-dir`) and removed when its target finishes, so the next run finds
+//! the one that killed its predecessor, saves it under `fuzz-crashes/` and fails. Prints one
 //! `fuzz <target> seconds=… execs=… crashes=…` line per target.
 
 use anyhow::{bail, Context, Result};
@@ -76,6 +79,8 @@ doffs=31.086\nbaseline=193.001\nwidth=741\nheight=500\nndisp=68\nvmin=7\nvmax=60
     ])
 }
 
+const USAGE: &str = "smf-fuzz [--seconds N] [--target NAME] [--seed S] [--work-dir DIR] [--crash-dir DIR]";
+
 const INTERESTING: [u8; 10] = [0x00, 0x01, 0x7f, 0x80, 0xff, b'-', b'9', b'\n', b'[', b'='];
 
 /// One mutation of `input` (1 to 8 edits).
@@ -134,7 +139,7 @@ fn fuzz(t: &Target, dir: &Path, budget: Duration, seed: u64, crash_dir: &Path) -
     if t.seeds.is_empty() {
         return Ok(f);
     }
-    let path = dir.join(format!("input.{}", t.ext));
+    let path = inflight_path(dir, t);
     let mut corpus = t.seeds.clone();
     let start = Instant::now();
     while start.elapsed() < budget {
@@ -151,26 +156,56 @@ fn fuzz(t: &Target, dir: &Path, budget: Duration, seed: u64, crash_dir: &Path) -
                 }
             }
             Ok(false) => {}
-            Err(_) => {
-                std::fs::create_dir_all(crash_dir)?;
-                let out = crash_dir.join(format!("{}-{}.{}", t.name, f.crashes.len(), t.ext));
-                std::fs::write(&out, &input)?;
-                f.crashes.push(out);
-            }
+            Err(_) => f.crashes.push(save_crash(crash_dir, t, "panic", &input)?),
         }
     }
+    std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
     Ok(f)
+}
+
+/// Where `t`'s current input is written before its reader runs (kept if the process dies).
+fn inflight_path(dir: &Path, t: &Target) -> PathBuf {
+    dir.join(format!("{}.{}", t.name, t.ext))
+}
+
+/// Save a crashing input as `<crash_dir>/<target>-<kind>-<n>.<ext>` (the first free `n`).
+fn save_crash(crash_dir: &Path, t: &Target, kind: &str, input: &[u8]) -> Result<PathBuf> {
+    std::fs::create_dir_all(crash_dir).with_context(|| format!("creating {}", crash_dir.display()))?;
+    let out = (0..)
+        .map(|n| crash_dir.join(format!("{}-{kind}-{n}.{}", t.name, t.ext)))
+        .find(|p| !p.exists())
+        .expect("an unused name");
+    std::fs::write(&out, input).with_context(|| format!("writing {}", out.display()))?;
+    Ok(out)
+}
+
+/// The inputs a previous run was executing when it died (abort, out-of-memory, kill), saved as
+/// crashes and removed from `dir`.
+fn inputs_that_killed_a_previous_run(dir: &Path, all: &[Target], crash_dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut saved = vec![];
+    for t in all {
+        let path = inflight_path(dir, t);
+        if let Ok(input) = std::fs::read(&path) {
+            saved.push(save_crash(crash_dir, t, "killed", &input)?);
+            std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+        }
+    }
+    Ok(saved)
 }
 
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
     let (mut seconds, mut only, mut seed) = (10.0f64, None::<String>, 0u64);
+    let root = smf_core::workspace_root();
+    let (mut dir, mut crash_dir) = (root.join("target/fuzz-inflight"), root.join("fuzz-crashes"));
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seconds" => seconds = args.next().context("--seconds needs a value")?.parse().context("--seconds")?,
             "--target" => only = Some(args.next().context("--target needs a name")?),
             "--seed" => seed = args.next().context("--seed needs a value")?.parse().context("--seed")?,
-            other => bail!("unknown argument {other:?} (smf-fuzz [--seconds N] [--target NAME] [--seed S])"),
+            "--work-dir" => dir = args.next().context("--work-dir needs a folder")?.into(),
+            "--crash-dir" => crash_dir = args.next().context("--crash-dir needs a folder")?.into(),
+            other => bail!("unknown argument {other:?} ({USAGE})"),
         }
     }
     if !(seconds.is_finite() && seconds > 0.0) {
@@ -179,22 +214,26 @@ fn main() -> Result<()> {
     tch::set_num_threads(1);
     // readers report errors; a panic (the bug we look for) is counted, not printed per input
     std::panic::set_hook(Box::new(|_| {}));
-    let dir = tempfile::tempdir()?;
-    let crash_dir = smf_core::workspace_root().join("fuzz-crashes");
-    let mut all = targets(dir.path())?;
+    let seeds = tempfile::tempdir()?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut all = targets(seeds.path())?;
+    let killed = inputs_that_killed_a_previous_run(&dir, &all, &crash_dir)?;
+    for k in &killed {
+        println!("fuzz: the previous run died (abort, out of memory or killed) reading {}", k.display());
+    }
     if let Some(n) = &only {
         all.retain(|t| t.name == n);
         if all.is_empty() {
             bail!("--target {n}: no such target");
         }
     }
-    let mut crashed = 0;
+    let mut crashed = killed.len();
     for t in &all {
         if t.seeds.is_empty() {
             println!("fuzz {} skipped (no seed: run `cargo xtask fuzz`, which makes one with the venv's torch)", t.name);
             continue;
         }
-        let f = fuzz(t, dir.path(), Duration::from_secs_f64(seconds), seed, &crash_dir)?;
+        let f = fuzz(t, &dir, Duration::from_secs_f64(seconds), seed, &crash_dir)?;
         println!("fuzz {} seconds={seconds} execs={} accepted={} crashes={}", t.name, f.execs, f.accepted, f.crashes.len());
         for c in &f.crashes {
             println!("  crash input saved: {}", c.display());
@@ -202,7 +241,7 @@ fn main() -> Result<()> {
         crashed += f.crashes.len();
     }
     if crashed > 0 {
-        bail!("{crashed} input(s) made a reader panic (saved under {})", crash_dir.display());
+        bail!("{crashed} input(s) made a reader panic or die (saved under {})", crash_dir.display());
     }
     Ok(())
 }

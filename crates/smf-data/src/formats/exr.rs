@@ -11,12 +11,30 @@ fn bad(path: &Path, message: impl Into<String>) -> Error {
     Error::invalid(path.display().to_string(), message.into())
 }
 
+/// The most pixels a layer may have (16384², far above any stereo pair).
+const MAX_PIXELS: usize = 1 << 28;
+
+/// Refuse, from the header alone, a layer whose data window is too large to hold: the `exr`
+/// crate allocates each channel's samples before reading them, and a corrupt window of
+/// 16777216 × 16777223 pixels made it abort the process on a petabyte allocation.
+fn check_sizes(path: &Path) -> Result<()> {
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| bad(path, format!("cannot read EXR header: {e}")))?;
+    for header in meta.headers.iter() {
+        let size = header.layer_size;
+        if size.width().checked_mul(size.height()).is_none_or(|n| n > MAX_PIXELS) {
+            return Err(bad(path, format!("EXR data window of {} x {} pixels is larger than the {MAX_PIXELS} this reader accepts (corrupt header?)", size.width(), size.height())));
+        }
+    }
+    Ok(())
+}
+
 /// Read the disparity channel of an EXR's first layer (non-finite = invalid).
 pub fn read_exr(path: impl AsRef<Path>) -> Result<DisparityMap> {
     let path = path.as_ref();
     if !path.is_file() {
         return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
     }
+    check_sizes(path)?;
     let image = read_first_flat_layer_from_file(path).map_err(|e| bad(path, format!("cannot read EXR: {e}")))?;
     let layer = image.layer_data;
     let channels = &layer.channel_data.list;
