@@ -1,6 +1,7 @@
 //! `smf-fuzz [--seconds N] [--target NAME] [--seed S] [--work-dir DIR] [--crash-dir DIR]`: mutation fuzzing of every file reader of
 //! smf — PNG16 (KITTI), JPEG / PNG images, PFM, EXR, NPY, safetensors, PyTorch zip pickles,
-//! calib.txt, training and network TOML configs. Each target starts from valid files written by
+//! calib.txt, training and network TOML configs, and the KITTI 2015 / Middlebury 2014 layouts
+//! (their ground truth fuzzed inside an otherwise valid folder). Each target starts from valid files written by
 //! our own writers and mutates them (bit flips, interesting bytes, truncation, chunk copies and
 //! insertions, driven by a seeded ChaCha RNG); every reader must return `Ok` or `Err`, never
 //! panic. A panicking input is saved under `fuzz-crashes/` and the run exits 1. An input that kills
@@ -76,7 +77,57 @@ doffs=31.086\nbaseline=193.001\nwidth=741\nheight=500\nndisp=68\nvmin=7\nvmax=60
         Target { name: "calib", ext: "txt", seeds: vec![calib], read: |p| smf_data::Calibration::read(p).is_ok() },
         Target { name: "train_toml", ext: "toml", seeds: vec![train_toml], read: |p| smf_train::TrainConfig::load(Some(p)).is_ok() },
         Target { name: "stereo_toml", ext: "toml", seeds: vec![net_toml], read: |p| smf_stereo::StereoConfig::resolve(p.to_str().unwrap_or("")).is_ok() },
+        Target { name: "kitti_layout", ext: "png", seeds: vec![written(dir, "kd.png", |p| formats::write_kitti_disparity(p, &disparity(9, 7)))?], read: kitti_layout },
+        Target { name: "middlebury_layout", ext: "pfm", seeds: vec![written(dir, "md.pfm", |p| formats::write_pfm_disparity(p, &disparity(9, 7)))?], read: middlebury_layout },
     ])
+}
+
+/// A 9×7 RGB image, the size of the layouts' seed disparity maps.
+fn small_image() -> Image {
+    Image { width: 9, height: 7, channels: 3, data: (0..9 * 7 * 3).map(|i| (i % 13) as f32 / 12.0).collect() }
+}
+
+/// Load sample 0 of a layout whose ground truth is the fuzzed file `gt`, copied to each of `gt_at`
+/// (the images and the rest of the layout are valid): the dataset's own checks (sizes, ranges,
+/// validity) run on it.
+fn load_layout(spec: smf_data::spec::DataSpec, gt: &Path, gt_at: &[PathBuf], images: &[(PathBuf, usize)], extra: &[(PathBuf, &[u8])]) -> bool {
+    let ok = (|| -> Result<bool> {
+        for (img, channels) in images {
+            if !img.is_file() {
+                std::fs::create_dir_all(img.parent().context("an image folder")?)?;
+                let base = small_image();
+                let data = base.data.iter().step_by(3 / channels).copied().collect();
+                formats::write_png8(img, &Image { channels: *channels, data, ..base })?;
+            }
+        }
+        for (path, bytes) in extra {
+            std::fs::write(path, bytes)?;
+        }
+        for at in gt_at {
+            std::fs::create_dir_all(at.parent().context("a GT folder")?)?;
+            std::fs::copy(gt, at)?;
+        }
+        Ok(spec.open().and_then(|ds| ds.get(0)).is_ok())
+    })();
+    ok.unwrap_or(false)
+}
+
+/// KITTI 2015 `training/` with the fuzzed 16-bit PNG as `disp_occ_0/` and `disp_noc_0/000000_10.png`.
+fn kitti_layout(gt: &Path) -> bool {
+    let root = gt.with_extension("kitti");
+    let t = root.join("training");
+    let images = [(t.join("image_2/000000_10.png"), 3), (t.join("image_3/000000_10.png"), 3), (t.join("obj_map/000000_10.png"), 1)];
+    let spec = smf_data::spec::DataSpec::Kitti2015 { root: root.clone(), split: smf_data::kitti::Split::Training };
+    load_layout(spec, gt, &[t.join("disp_occ_0/000000_10.png"), t.join("disp_noc_0/000000_10.png")], &images, &[])
+}
+
+/// A Middlebury 2014 scene with the fuzzed PFM as `disp0GT.pfm`.
+fn middlebury_layout(gt: &Path) -> bool {
+    let scene = gt.with_extension("middlebury").join("Scene-perfect");
+    let images = [(scene.join("im0.png"), 3), (scene.join("im1.png"), 3)];
+    let calib = b"cam0=[10 0 4; 0 10 3; 0 0 1]\ncam1=[10 0 4; 0 10 3; 0 0 1]\ndoffs=0\nbaseline=100\nwidth=9\nheight=7\nndisp=32\nvmin=1\nvmax=24\n";
+    let spec = smf_data::spec::DataSpec::Middlebury { root: scene.parent().map(Path::to_path_buf).unwrap_or_default() };
+    load_layout(spec, gt, &[scene.join("disp0GT.pfm")], &images, &[(scene.join("calib.txt"), calib)])
 }
 
 const USAGE: &str = "smf-fuzz [--seconds N] [--target NAME] [--seed S] [--work-dir DIR] [--crash-dir DIR]";
