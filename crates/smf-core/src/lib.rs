@@ -9,6 +9,7 @@ pub mod device;
 pub mod error;
 pub mod fs;
 pub mod normalize;
+pub mod panic;
 pub mod pad;
 pub mod reference;
 pub mod runtime;

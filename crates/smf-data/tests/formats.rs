@@ -190,3 +190,12 @@ fn an_exr_with_a_huge_data_window_is_refused_not_allocated() {
     let e = read_disparity(&p).unwrap_err().to_string();
     assert!(e.contains("fuzz_exr_huge_data_window.exr") && e.contains("16777216 x 16777223"), "{e}");
 }
+
+/// Found by `cargo xtask fuzz --target exr` (600 s, 215666 executions): an EXR that made the `exr`
+/// crate panic inside its decoder is an error naming the file, not a crash.
+#[test]
+fn an_exr_that_panics_the_decoder_is_an_error() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz_exr_panic.exr");
+    let e = read_disparity(&p).unwrap_err().to_string();
+    assert!(e.contains("fuzz_exr_panic.exr"), "{e}");
+}

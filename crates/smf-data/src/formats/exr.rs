@@ -35,7 +35,12 @@ pub fn read_exr(path: impl AsRef<Path>) -> Result<DisparityMap> {
         return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
     }
     check_sizes(path)?;
-    let image = read_first_flat_layer_from_file(path).map_err(|e| bad(path, format!("cannot read EXR: {e}")))?;
+    // the exr crate asserts on some corrupt tiled files (a fuzzed chunk of the wrong level):
+    // decoded on this thread (no worker pool), and such a panic is an error naming the file
+    let decode = || read().no_deep_data().largest_resolution_level().all_channels().first_valid_layer().all_attributes().non_parallel().from_file(path);
+    let image = smf_core::panic::catch_quietly(decode)
+        .map_err(|p| bad(path, format!("cannot read EXR: the decoder failed on a corrupt file ({p})")))?
+        .map_err(|e| bad(path, format!("cannot read EXR: {e}")))?;
     let layer = image.layer_data;
     let channels = &layer.channel_data.list;
     let pick = |name: &str| channels.iter().find(|c| c.name.eq(name));
