@@ -1,8 +1,9 @@
 """Run an `smf export` file on a pair and compare it with `smf infer`'s disparity of that pair.
 
-usage: export_check.py EXPORT.pt LEFT.png RIGHT.png REFERENCE.pfm
+usage: export_check.py EXPORT.pt|EXPORT.onnx LEFT.png RIGHT.png REFERENCE.pfm
 
-Prints `export runtime=torchscript max_abs_err=<x> max_rel_err=<y> moved=<share>`
+A .pt runs under torch.jit.load, a .onnx under onnxruntime. Prints
+`export runtime=torchscript|onnxruntime max_abs_err=<x> max_rel_err=<y> moved=<share>`
 (moved: the share of pixels more than 1e-4 of the reference's largest value away from it).
 """
 import sys
@@ -28,12 +29,19 @@ def rgb(path):
 def main():
     model, left, right, ref = sys.argv[1:5]
     l, r = rgb(left), rgb(right)
-    import torch
+    if model.endswith(".onnx"):
+        import onnxruntime as ort
 
-    m = torch.jit.load(model, map_location="cpu").eval()
-    with torch.no_grad():
-        got = m(torch.from_numpy(l), torch.from_numpy(r))[0].numpy()
-    runtime = "torchscript"
+        session = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
+        got = session.run(None, {"left": l, "right": r})[0][0]
+        runtime = "onnxruntime"
+    else:
+        import torch
+
+        m = torch.jit.load(model, map_location="cpu").eval()
+        with torch.no_grad():
+            got = m(torch.from_numpy(l), torch.from_numpy(r))[0].numpy()
+        runtime = "torchscript"
     want = read_pfm(ref)
     err = np.abs(got - want)
     top = np.abs(want).max()

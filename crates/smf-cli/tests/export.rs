@@ -1,6 +1,7 @@
 //! `smf export`: the TorchScript module traced from the Rust network reproduces `smf infer` under
 //! `torch.jit.load` in the `.venv` on a real Motorcycle crop with the shipped `dinov2_vit_s`
-//! weights; bad sizes and outputs are clear errors.
+//! weights, and so does its ONNX conversion under onnxruntime; bad sizes and outputs are clear
+//! errors.
 
 mod common;
 
@@ -21,7 +22,7 @@ fn num(m: &HashMap<String, String>, k: &str) -> f64 {
 }
 
 #[test]
-fn the_torchscript_export_reproduces_smf_infer_on_motorcycle() {
+fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
     let p = write_crop(&scratch().join("export"), Crop { x: 300, y: 200, width: 256, height: 128 });
     let shipped = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
     let (reference, ts) = (p.dir.join("ref.pfm"), p.dir.join("m.pt"));
@@ -32,6 +33,15 @@ fn the_torchscript_export_reproduces_smf_infer_on_motorcycle() {
     let m = check(&ts, &p, &reference);
     assert_eq!(m["runtime"], "torchscript");
     assert!(num(&m, "max_rel_err") <= 1e-5, "{m:?}");
+
+    let onnx = p.dir.join("m.onnx");
+    let (_, stderr) = ok(&[&["export", "--format", "onnx", "--out", s(&onnx)][..], &size, &net].concat());
+    assert!(stderr.contains("onnx opset=18"), "{stderr}");
+    let m = check(&onnx, &p, &reference);
+    assert_eq!(m["runtime"], "onnxruntime");
+    assert!(num(&m, "max_rel_err") <= 1e-4, "{m:?}");
+    let leftovers: Vec<_> = std::fs::read_dir(&p.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 
     fails(&[&["export", "--format", "torchscript", "--height", "100", "--width", "256", "--out", s(&ts)][..], &net].concat(), &["--height 100", "multiples of 32"]);
     fails(&[&["export", "--format", "torchscript", "--out", s(&p.dir.join("m.onnx"))][..], &size, &net].concat(), &["m.onnx", ".pt"]);

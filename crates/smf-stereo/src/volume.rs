@@ -63,7 +63,13 @@ fn copy_into(dst: &Tensor, src: &Tensor) -> Result<()> {
 /// `[B, C, H, D, W]` whose entry j is `R[.., x − d]` for d = D−1−j (zero where x < d).
 fn right_windows(right: &Tensor, depth: i64) -> Result<Tensor> {
     let w = right.size()[3];
-    Ok(right.f_constant_pad_nd([depth - 1, 0])?.f_unfold(3, w, 1)?)
+    let padded = right.f_constant_pad_nd([depth - 1, 0])?;
+    if is_functional() {
+        // the same windows as D slices (ONNX has no view `unfold` of unknown size)
+        let windows: Vec<Tensor> = (0..depth).map(|j| padded.narrow(3, j, w)).collect();
+        return Ok(Tensor::f_stack(&windows, 3)?);
+    }
+    Ok(padded.f_unfold(3, w, 1)?)
 }
 
 /// `R[.., x − d]` for every d = 0 … D−1 as `[B, C, D, H, W]`, zero where x < d.

@@ -13,7 +13,7 @@ struct UpConv(ConvBn);
 impl ModuleT for UpConv {
     fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
         let (h, w) = (x.size()[2], x.size()[3]);
-        mish(&x.upsample_nearest2d([2 * h, 2 * w], 2.0, 2.0).apply_t(&self.0, train))
+        mish(&x.upsample_nearest2d([2 * h, 2 * w], None, None).apply_t(&self.0, train))
     }
 }
 
