@@ -23,9 +23,10 @@ tasks:
   doctor   print the torch version, CUDA availability, device and thread counts
   train    the main job: pre-train `tiny` on synthetic scenes, fine-tune it self-supervised on
            Motorcycle, evaluate after each stage (args go to `smf train`, e.g. --config F --resume)
-  pretrain the long pre-training behind the shipped weights (configs/train/pretrain_dinov2_vit_s.toml,
-           ~1 h on 2 CPU cores), then exports weights/dinov2_vit_s_synthetic.safetensors (args go to
-           `smf train`, e.g. --resume, --device cuda)
+  pretrain the long pre-training behind the shipped weights: stage 1 (configs/train/pretrain_dinov2_vit_s.toml,
+           ~2 h on 2 CPU cores) exported to runs/pretrain/stage1.safetensors, then stage 2 (…_stage2.toml,
+           ~1 h) exported to weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2 runs one; other
+           args go to `smf train`, e.g. --resume, --device cuda)
   teacher  OpenCV SGBM maps for a training config's teacher labels and reference line
            (args: --config F; run by `train` before training)
   parity   compare the foundation-model encoders with their PyTorch references and the rectification with OpenCV [sam] [dinov2] [imgfocus] [names] [rectify]
@@ -153,27 +154,70 @@ fn train(extra: &[String]) -> Result<()> {
 /// The shipped pre-trained weights: `weights/` (see weights/README.md).
 const SHIPPED: &str = "weights/dinov2_vit_s_synthetic.safetensors";
 
-/// `cargo xtask pretrain`: run the shipped weights' pre-training and export its final checkpoint
-/// without the frozen backbone (which comes from the cached DINOv2-S), with a SHA-256 beside it.
+/// Stage 1's exported weights, stage 2's `init` (configs/train/pretrain_dinov2_vit_s_stage2.toml).
+const STAGE1: &str = "runs/pretrain/stage1.safetensors";
+
+/// The two pre-training stages behind the shipped weights: config, run folder, exported weights.
+const STAGES: [(&str, &str, &str); 2] = [
+    ("configs/train/pretrain_dinov2_vit_s.toml", "runs/pretrain", STAGE1),
+    ("configs/train/pretrain_dinov2_vit_s_stage2.toml", "runs/pretrain_stage2", SHIPPED),
+];
+
+/// `cargo xtask pretrain [--stage 1|2] [smf train args]`: run the shipped weights' pre-training
+/// (stage 1 from scratch, then stage 2 from stage 1's weights) and export each stage's final
+/// checkpoint without the frozen backbone (which comes from the cached DINOv2-S), with a SHA-256
+/// beside it; stage 2's export is the shipped file.
 fn pretrain(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
-    let config = root().join("configs/train/pretrain_dinov2_vit_s.toml");
-    run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--config"]).arg(&config).args(extra))?;
-    let ckpts = root().join("runs/pretrain/checkpoints");
-    let last = std::fs::read_dir(&ckpts)
+    let (stages, rest) = pretrain_stages(extra)?;
+    for stage in stages {
+        let (config, run_dir, out) = STAGES[stage - 1];
+        if stage == 2 && !root().join(STAGE1).is_file() {
+            bail!("stage 2 starts from stage 1's weights {STAGE1}, which are missing: run `cargo xtask pretrain --stage 1` first");
+        }
+        println!("pretrain: stage {stage} ({config})");
+        run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--config"]).arg(root().join(config)).args(&rest))?;
+        export_last(&root().join(run_dir).join("checkpoints"), &root().join(out))?;
+    }
+    Ok(())
+}
+
+/// The stages `--stage N` selects (both when absent) and the arguments left for `smf train`.
+fn pretrain_stages(extra: &[String]) -> Result<(Vec<usize>, Vec<String>)> {
+    let mut rest = Vec::new();
+    let mut stages = vec![1, 2];
+    let mut it = extra.iter();
+    while let Some(a) = it.next() {
+        if a == "--stage" {
+            let v = it.next().context("--stage needs 1 or 2")?;
+            stages = match v.as_str() {
+                "1" => vec![1],
+                "2" => vec![2],
+                other => bail!("--stage {other:?}: the pre-training has stages 1 and 2"),
+            };
+        } else {
+            rest.push(a.clone());
+        }
+    }
+    Ok((stages, rest))
+}
+
+/// Export the last (not best) pre-training checkpoint of `ckpts` to `out` without the backbone,
+/// with its SHA-256 in `<out>.sha256`.
+fn export_last(ckpts: &Path, out: &Path) -> Result<()> {
+    let last = std::fs::read_dir(ckpts)
         .with_context(|| format!("listing {}", ckpts.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("pretrain-") && !n.contains("best")))
         .max()
         .with_context(|| format!("no pre-training checkpoint in {}", ckpts.display()))?;
-    let out = root().join(SHIPPED);
     run(cargo()
         .args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "convert", "--config", "dinov2_vit_s", "--without-backbone", "--input"])
         .arg(&last)
         .arg("--output")
-        .arg(&out))?;
-    let sum = Command::new("sha256sum").arg(&out).output().context("running sha256sum")?;
+        .arg(out))?;
+    let sum = Command::new("sha256sum").arg(out).output().context("running sha256sum")?;
     let line = String::from_utf8_lossy(&sum.stdout).split_whitespace().next().unwrap_or_default().to_string();
     std::fs::write(out.with_extension("safetensors.sha256"), format!("{line}\n"))?;
     println!("pretrain: wrote {} (sha256 {line}) from {}", out.display(), last.display());

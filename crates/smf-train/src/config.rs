@@ -395,7 +395,13 @@ mod tests {
             if name == "default" {
                 continue;
             }
-            assert_eq!(cfg.init, None, "{name}: inherits the main job's init");
+            if name.ends_with("_stage2") {
+                // a later pre-training stage starts from the previous stage's export, never the shipped file
+                let init = cfg.init.as_deref().unwrap_or_else(|| panic!("{name}: no init"));
+                assert!(init.ends_with("runs/pretrain/stage1.safetensors"), "{name}: {init:?}");
+            } else {
+                assert_eq!(cfg.init, None, "{name}: inherits the main job's init");
+            }
             assert!(cfg.pretrain.as_ref().unwrap().enabled, "{name}: pre-training inherited as disabled");
             let reference = cfg.eval.as_ref().and_then(|e| e.reference.as_ref()).is_some_and(|r| r.enabled);
             assert!(!reference, "{name}: inherits the Motorcycle SGBM reference");
