@@ -47,10 +47,11 @@ impl Format {
 /// Arguments of `smf infer`.
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
-    /// Left image, a folder of left images, or a pattern with one '*' in the file name (quote it).
+    /// Left image, a folder of left images, a pattern with one '*' in the file name (quote it), or a
+    /// video file (.mp4, .mkv, .avi, .mov, ...; decoded by ffmpeg: `SMF_FFMPEG` or `ffmpeg` on PATH).
     #[arg(long, requires = "right", conflicts_with = "dataset")]
     pub left: Option<PathBuf>,
-    /// Right image, folder (same file names as --left) or pattern ('*' = what matched in --left).
+    /// Right image, folder (same file names as --left), pattern ('*' = what matched in --left) or video.
     #[arg(long, requires = "left")]
     pub right: Option<PathBuf>,
     /// A dataset layout instead of --left/--right: kitti2015, kitti2012, middlebury, middeval3, eth3d, booster, drivingstereo, sceneflow, folder.

@@ -1,11 +1,13 @@
 //! Which stereo pairs a command runs on: one pair of files, two folders with matching file names,
-//! a `*` pattern (`imgs/*_L.png` + `imgs/*_R.png`), or a benchmark layout (`--dataset` + `--root`).
+//! a `*` pattern (`imgs/*_L.png` + `imgs/*_R.png`), two video files (decoded by ffmpeg), or a
+//! benchmark layout (`--dataset` + `--root`).
 //! Everything becomes an smf-data [`Dataset`], so reading, size checks and GT come from there.
 
 use anyhow::{bail, Context, Result};
 use smf_data::dataset::{FileDataset, SampleFiles};
 use smf_data::kitti::Split;
 use smf_data::spec::DataSpec;
+use smf_data::video::{is_video, VideoPair, VIDEO_EXTS};
 use smf_data::Dataset;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -149,13 +151,27 @@ pub fn patterns(left: &str, right: &str) -> Result<Arc<dyn Dataset>> {
     Ok(Arc::new(FileDataset::new("pattern", &dir, samples)?))
 }
 
+/// Two video files, one per camera, decoded frame by frame by ffmpeg ([`VideoPair`]).
+pub fn videos(left: &Path, right: &Path) -> Result<Arc<dyn Dataset>> {
+    for (flag, p) in [("--left", left), ("--right", right)] {
+        if !is_video(p) {
+            bail!("{flag} {}: the other view is a video, so this must be one too (.{})", p.display(), VIDEO_EXTS.join(", ."));
+        }
+    }
+    Ok(Arc::new(VideoPair::open(left, right).context("opening the video pair")?))
+}
+
 /// Where `--left` / `--right` point: files, folders or patterns (a pattern must be UTF-8; a
 /// file or folder name need not be).
 pub fn from_paths(left: &Path, right: &Path, gt: Option<&Path>, calib: Option<&Path>) -> Result<(Arc<dyn Dataset>, bool)> {
     let is_pattern = |p: &Path| p.as_os_str().as_encoded_bytes().contains(&b'*');
-    let single_pair = !is_pattern(left) && !left.is_dir();
+    let video = is_video(left) || is_video(right);
+    let single_pair = !is_pattern(left) && !left.is_dir() && !video;
     if !single_pair && (gt.is_some() || calib.is_some()) {
-        bail!("--gt and --calib name one pair's files; for folders use --dataset with a benchmark layout");
+        bail!("--gt and --calib name one pair's files; for folders, patterns and videos use --dataset with a benchmark layout, or --focal and --baseline for depth");
+    }
+    if video {
+        return Ok((videos(left, right)?, false));
     }
     let utf8 = |flag: &str, p: &Path| -> Result<String> {
         p.to_str().map(str::to_string).with_context(|| format!("{flag} {}: a pattern must be valid UTF-8", p.display()))

@@ -22,6 +22,7 @@ pub mod kitti;
 pub mod middlebury;
 pub mod sceneflow;
 pub mod spec;
+pub mod video;
 pub mod viz;
 
 pub use dataset::{ConcatDataset, Dataset, FileDataset, SampleFiles};
