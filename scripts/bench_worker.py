@@ -176,8 +176,31 @@ def cfnet(p):
     return model, dict(model.state_dict()), inputs, lambda l, r: [model(l, r)[2]]
 
 
+def onnx(p):
+    """The network `smf export --format onnx` writes: the Rust side's traced module (`traced.pt` in
+    the case folder, the shipped weights) converted by the same code, run by onnxruntime on the CPU
+    on a Motorcycle crop in 0..1 (the exported graph normalises inside)."""
+    import onnxruntime as ort
+    from export_onnx import convert
+
+    folder = pathlib.Path(p["dir"])
+    model = folder / "model.onnx"
+    convert(str(folder / "traced.pt"), str(model), p["h"], p["w"])
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    session = ort.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+    h, w = p["h"], p["w"]
+    inputs = {"left": cfnet_ref.motorcycle_crop("im0.png", h, w, normalise=False),
+              "right": cfnet_ref.motorcycle_crop("im1.png", h, w, normalise=False)}
+
+    def forward(left, right):
+        return [torch.from_numpy(session.run(None, {"left": left.numpy(), "right": right.numpy()})[0])]
+
+    return None, {}, inputs, forward
+
+
 CASES = {"sam": sam, "dinov2": dinov2, "gwc_volume": gwc_volume, "concat_volume": concat_volume,
-         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet}
+         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet, "onnx": onnx}
 
 
 # ----------------------------------------------------------------------------------------- worker
@@ -201,7 +224,7 @@ class Worker:
             torch.backends.cudnn.benchmark = True
         out = pathlib.Path(msg["dir"])
         out.mkdir(parents=True, exist_ok=True)
-        model, weights, inputs, forward = CASES[msg["case"]](msg["params"])
+        model, weights, inputs, forward = CASES[msg["case"]](dict(msg["params"], dir=str(out)))
         save_file({k: v.contiguous() for k, v in weights.items()} or {"none": torch.zeros(1)}, str(out / "weights.safetensors"))
         save_file({k: v.contiguous() for k, v in inputs.items()}, str(out / "inputs.safetensors"))
         dtype = torch.bfloat16 if msg.get("bf16") and self.device.type == "cuda" and msg["case"] in ("sam", "dinov2") else torch.float32

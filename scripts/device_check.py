@@ -19,19 +19,10 @@ import sys
 
 
 def read_pfm(path):
-    import numpy as np
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+    from pfm import read_pfm as read  # numpy only when a map is read
 
-    with open(path, "rb") as f:
-        kind = f.readline().strip()
-        if kind not in (b"Pf", b"PF"):
-            raise ValueError(f"{path}: not a PFM file (header {kind!r})")
-        w, h = (int(v) for v in f.readline().split())
-        scale = float(f.readline().strip())
-        channels = 3 if kind == b"PF" else 1
-        data = np.frombuffer(f.read(w * h * channels * 4), dtype="<f4" if scale < 0 else ">f4")
-    if data.size != w * h * channels:
-        raise ValueError(f"{path}: expected {w}x{h}x{channels} floats, found {data.size}")
-    return np.flipud(data.reshape(h, w, channels)[..., 0]).astype("float64")
+    return read(path, dtype="float64")
 
 
 def write_pfm(path, disp):

@@ -11,14 +11,7 @@ import sys
 import numpy as np
 from PIL import Image
 
-
-def read_pfm(path):
-    with open(path, "rb") as f:
-        assert f.readline().strip() == b"Pf"
-        w, h = map(int, f.readline().split())
-        scale = float(f.readline())
-        data = np.fromfile(f, "<f4" if scale < 0 else ">f4").reshape(h, w)
-    return data[::-1].copy()
+from pfm import read_pfm
 
 
 def rgb(path):

@@ -11,8 +11,8 @@ import sys
 import numpy as np
 
 
-def main():
-    traced, out, h, w = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+def convert(traced, out, h, w):
+    """Write the ONNX file and return the report line (ONNX vs TorchScript on a random pair)."""
     import onnx
     import onnxruntime as ort
     import torch
@@ -28,7 +28,12 @@ def main():
     with torch.no_grad():
         want = module(left, right).numpy()
     err = np.abs(got - want).max()
-    print(f"onnx opset=18 nodes={len(model.graph.node)} max_abs_err={err:.3e} max_rel_err={err / np.abs(want).max():.3e}")
+    return f"onnx opset=18 nodes={len(model.graph.node)} max_abs_err={err:.3e} max_rel_err={err / np.abs(want).max():.3e}"
+
+
+def main():
+    traced, out, h, w = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+    print(convert(traced, out, h, w))
 
 
 if __name__ == "__main__":

@@ -350,9 +350,10 @@ def randomise_bn_and_uncertainty(model, gen):
     model.beta_s2.data.fill_(0.3)
 
 
-def motorcycle_crop(name, h, w):
-    """A centred h x w crop of a Motorcycle view, ImageNet-normalised. A crop larger than the 741x500
-    image (KITTI's 384x1248 is wider) is taken from the image scaled up just enough to hold it."""
+def motorcycle_crop(name, h, w, normalise=True):
+    """A centred h x w crop of a Motorcycle view, ImageNet-normalised (else RGB in 0..1). A crop larger
+    than the 741x500 image (KITTI's 384x1248 is wider) is taken from the image scaled up just enough
+    to hold it."""
     pil = Image.open(ROOT / "data" / "motorcycle" / name).convert("RGB")
     scale = max(h / pil.height, w / pil.width)
     if scale > 1:
@@ -360,6 +361,8 @@ def motorcycle_crop(name, h, w):
     img = np.asarray(pil, dtype=np.float32) / 255.0
     top, left = (img.shape[0] - h) // 2, (img.shape[1] - w) // 2
     t = torch.from_numpy(img[top:top + h, left:left + w].copy()).permute(2, 0, 1).unsqueeze(0)
+    if not normalise:
+        return t.contiguous()
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
     return (t - mean) / std

@@ -81,6 +81,7 @@ pub fn run_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchO
     tch::set_num_threads(opts.threads);
     let name = case.name();
     let reference = case.reference();
+    case.prepare(dir, opts)?;
     if let Some((kind, params)) = &reference {
         worker.setup(kind, params, dir, opts)?;
     }

@@ -21,6 +21,9 @@ pub fn default_cases(cuda: bool) -> Vec<Case> {
         Case::Cfnet { h: 256, w: 512, maxdisp: 192 },
         Case::SmFormer { preset: "sam_vit_b".into(), h: 384, w: 1248 },
     ];
+    if !cuda {
+        cases.push(Case::Onnx { h: 256, w: 512 });
+    }
     if cuda {
         cases.push(Case::Sam { cfg: SamConfig::vit_l(), h: 384, w: 1248 });
         cases.push(Case::Cfnet { h: 384, w: 1248, maxdisp: 192 });
@@ -39,13 +42,15 @@ pub fn smoke_cases() -> Vec<Case> {
         Case::WarpedVolume { c: 8, cc: 4, h: 6, w: 20, k: 4, groups: 4, top: 9 },
         Case::Hourglass { c: 4, d: 8, h: 8, w: 12 },
         Case::Cfnet { h: 64, w: 128, maxdisp: 64 },
+        Case::Onnx { h: 64, w: 128 },
     ]
 }
 
 /// What `smf-bench --smoke` runs (the device check's CPU dry run among others): the smoke cases
-/// plus a whole `tiny` SMFormer, so that every kind of case the device runs also runs here.
+/// plus a whole `tiny` SMFormer, so that every kind of case the device runs also runs here; not
+/// the onnxruntime case (CPU only, and the device's python has no onnxruntime).
 pub fn smoke_cli_cases() -> Vec<Case> {
-    let mut cases = smoke_cases();
+    let mut cases: Vec<Case> = smoke_cases().into_iter().filter(|c| !matches!(c, Case::Onnx { .. })).collect();
     cases.push(Case::SmFormer { preset: "tiny".into(), h: 64, w: 128 });
     cases
 }

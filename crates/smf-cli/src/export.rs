@@ -10,10 +10,9 @@
 
 use crate::model::{self, ModelArgs};
 use anyhow::{bail, Context, Result};
-use smf_core::imagenet_normalize;
-use smf_stereo::{Predictor, StereoConfig};
+use smf_stereo::StereoConfig;
 use std::path::{Path, PathBuf};
-use tch::{CModule, Kind, Tensor};
+use tch::CModule;
 
 /// Export formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -62,32 +61,6 @@ fn check_size(h: i64, w: i64) -> Result<()> {
     Ok(())
 }
 
-/// Trace the predictor's eval-mode network on `[1, 3, h, w]` inputs.
-pub fn trace(p: &Predictor, h: i64, w: i64) -> Result<CModule> {
-    let opts = (Kind::Float, p.device());
-    let inputs = [Tensor::rand([1, 3, h, w], opts), Tensor::rand([1, 3, h, w], opts)];
-    // the tracer records the weights as constants, which must not require a gradient
-    for (_, v) in p.var_store().variables() {
-        let _ = v.shallow_clone().set_requires_grad(false);
-    }
-    let model = p.model();
-    let mut failure = None;
-    let module = tch::no_grad(|| {
-        CModule::create_by_tracing("SMFormer", "forward", &inputs, &mut |x: &[Tensor]| match smf_stereo::volume::functional(|| model.forward_t(&imagenet_normalize(&x[0]), &imagenet_normalize(&x[1]), false)) {
-            Ok(out) => vec![out.disparity],
-            Err(e) => {
-                failure = Some(e);
-                vec![x[0].zeros_like()]
-            }
-        })
-    })
-    .context("tracing the network")?;
-    if let Some(e) = failure {
-        return Err(e).context("tracing the network");
-    }
-    Ok(module)
-}
-
 fn save(module: &CModule, path: &Path) -> Result<()> {
     smf_core::fs::atomic_write_with(path, |tmp| module.save(tmp).map_err(|e| smf_core::Error::invalid(tmp.display().to_string(), e.to_string()))).with_context(|| format!("writing {}", path.display()))
 }
@@ -117,7 +90,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
     }
     let p = model::predictor(&a.model)?;
     let (h, w) = (a.height, a.width);
-    let module = model::guard("the traced pair", w as usize, h as usize, || trace(&p, h, w).map_err(|e| smf_core::Error::invalid("tracing", format!("{e:#}"))))?;
+    let module = model::guard("the traced pair", w as usize, h as usize, || smf_stereo::export::trace(&p, h, w))?;
     match a.format {
         ExportFormat::Torchscript => save(&module, &a.out)?,
         ExportFormat::Onnx => to_onnx(&module, &a.out, h, w)?,

@@ -30,6 +30,7 @@
 //! [`CostHead::forward_t`] (shared by both branches) and [`StereoOutput`]'s nine training maps.
 
 pub mod config;
+pub mod export;
 pub mod features;
 pub mod head;
 pub mod hourglass;
@@ -47,7 +48,7 @@ pub use features::{FeatureNet, FeaturePyramid};
 pub use head::CostHead;
 pub use model::SmFormer;
 pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};
-pub use predictor::Predictor;
+pub use predictor::{rgb_tensor, Predictor, RgbElement};
 pub use smf_core::{device, Backbone, Checkpoint, Error, LoadReport, RenameRules, Result};
 pub use tch::{Device, Tensor};
 pub use trained::TrainedNetwork;

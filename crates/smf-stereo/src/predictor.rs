@@ -48,6 +48,57 @@ fn as_pair(left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
     Ok((l, r))
 }
 
+/// A pixel component of an interleaved RGB buffer the predictor takes: 8-bit (0..255) or `f32` (0..1).
+pub trait RgbElement: tch::kind::Element + Copy {
+    /// The divisor that brings the values to 0..1 (255 for 8-bit, 1 for floats).
+    const SCALE: f64;
+    /// Whether the value is a valid pixel component (floats: finite and within 0..1).
+    fn valid(self) -> bool;
+    /// The value, for messages.
+    fn value(self) -> f64;
+}
+
+impl RgbElement for u8 {
+    const SCALE: f64 = 255.0;
+    fn valid(self) -> bool {
+        true
+    }
+    fn value(self) -> f64 {
+        self.into()
+    }
+}
+
+impl RgbElement for f32 {
+    const SCALE: f64 = 1.0;
+    fn valid(self) -> bool {
+        (0.0..=1.0).contains(&self)
+    }
+    fn value(self) -> f64 {
+        self.into()
+    }
+}
+
+/// An interleaved `height × width × 3` RGB buffer as the `[3, H, W]` float tensor in 0..1 that
+/// [`Predictor::predict`] takes. Refuses a buffer of the wrong length and float values that are not
+/// finite or outside 0..1 (0..255 floats are a common slip: pass them as 8-bit instead), naming `what`.
+pub fn rgb_tensor<T: RgbElement>(what: &str, buf: &[T], width: usize, height: usize) -> Result<Tensor> {
+    if buf.len() != width * height * 3 {
+        return Err(Error::invalid(what, format!("{} values, expected {width}x{height}x3 = {}", buf.len(), width * height * 3)));
+    }
+    if let Some(i) = buf.iter().position(|v| !v.valid()) {
+        let (y, x) = (i / 3 / width.max(1), i / 3 % width.max(1));
+        return Err(Error::invalid(what, format!("value {} at row {y}, column {x} is not in 0..1 (float images are RGB in 0..1; pass 0..255 values as 8-bit)", buf[i].value())));
+    }
+    let t = Tensor::f_from_slice(buf)?.f_view([height as i64, width as i64, 3])?;
+    let t = t.f_permute([2, 0, 1])?.f_to_kind(Kind::Float)?;
+    Ok(if T::SCALE == 1.0 { t.f_contiguous()? } else { t / T::SCALE })
+}
+
+/// A `[B, H, W]` (B = 1) map as a row-major vector on the CPU.
+fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(Vec::try_from(t.f_flatten(0, -1)?.to_device(Device::Cpu))?)
+}
+
 impl Predictor {
     /// Build the network of `cfg` on `device` (random weights; see [`Predictor::load_checkpoint`];
     /// a `backbone.checkpoint` in the config is loaded).
@@ -103,15 +154,22 @@ impl Predictor {
     /// Left-view disparity (px, row-major `height × width`) of two interleaved 8-bit RGB buffers
     /// (`height × width × 3` bytes each, as `image::RgbImage::as_raw` holds them).
     pub fn predict_rgb8(&self, left: &[u8], right: &[u8], width: usize, height: usize) -> Result<Vec<f32>> {
-        let tensor = |what: &str, buf: &[u8]| -> Result<Tensor> {
-            if buf.len() != width * height * 3 {
-                return Err(Error::invalid(what, format!("{} bytes, expected {width}x{height}x3 = {}", buf.len(), width * height * 3)));
-            }
-            let t = Tensor::f_from_slice(buf)?.f_view([height as i64, width as i64, 3])?;
-            Ok(t.f_permute([2, 0, 1])?.f_to_kind(Kind::Float)? / 255.0)
-        };
-        let d = self.predict(&tensor("left image", left)?, &tensor("right image", right)?)?;
-        Ok(Vec::try_from(d.f_flatten(0, -1)?.to_device(Device::Cpu))?)
+        let d = self.predict(&rgb_tensor("left image", left, width, height)?, &rgb_tensor("right image", right, width, height)?)?;
+        to_vec(&d)
+    }
+
+    /// [`Predictor::predict_with_confidence`] of two interleaved RGB buffers (`height × width × 3`,
+    /// 8-bit, or `f32` in 0..1; see [`rgb_tensor`]): the disparity and its confidence, row-major.
+    pub fn predict_rgb_with_confidence<T: RgbElement>(&self, left: &[T], right: &[T], width: usize, height: usize, left_right: bool) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (l, r) = (rgb_tensor("left image", left, width, height)?, rgb_tensor("right image", right, width, height)?);
+        let (d, c) = self.predict_with_confidence(&l, &r, left_right)?;
+        Ok((to_vec(&d)?, to_vec(&c)?))
+    }
+
+    /// [`Predictor::predict_rgb8`] of `f32` RGB buffers in 0..1 (or of 8-bit ones: any [`RgbElement`]).
+    pub fn predict_rgb<T: RgbElement>(&self, left: &[T], right: &[T], width: usize, height: usize) -> Result<Vec<f32>> {
+        let d = self.predict(&rgb_tensor("left image", left, width, height)?, &rgb_tensor("right image", right, width, height)?)?;
+        to_vec(&d)
     }
 
     /// [`Predictor::predict_rgb8`] of two `image` buffers of one size.

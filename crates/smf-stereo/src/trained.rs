@@ -29,6 +29,15 @@ impl TrainedNetwork {
     }
 }
 
+/// The pre-trained weights this repository ships (the `dinov2_vit_s` network; weights/README.md),
+/// relative to the checkout.
+pub const SHIPPED_WEIGHTS: &str = "weights/dinov2_vit_s_synthetic.safetensors";
+
+/// [`SHIPPED_WEIGHTS`] in this checkout.
+pub fn shipped_weights() -> std::path::PathBuf {
+    smf_core::workspace_root().join(SHIPPED_WEIGHTS)
+}
+
 /// The run's configuration stored in `ck`, as a TOML table.
 pub fn run_config(ck: &Checkpoint) -> Option<toml::Table> {
     let bytes = Vec::<u8>::try_from(ck.get("__run_state__")?).ok()?;

@@ -47,3 +47,36 @@ fn bad_inputs_are_errors_naming_the_image() {
     let nan = ok.copy().fill_(f64::NAN);
     assert!(p.predict(&ok, &nan).unwrap_err().to_string().contains("finite"));
 }
+
+#[test]
+fn rgb_buffers_of_8_bit_and_float_values_give_one_disparity() {
+    tch::manual_seed(0);
+    let l = common::crop(&common::motorcycle("im0.png"), 64, 96).squeeze_dim(0);
+    let r = common::crop(&common::motorcycle("im1.png"), 64, 96).squeeze_dim(0);
+    let bytes = |t: &Tensor| Vec::<u8>::try_from((t.permute([1, 2, 0]) * 255.0).round().to_kind(Kind::Uint8).flatten(0, -1)).unwrap();
+    let (lb, rb) = (bytes(&l), bytes(&r));
+    let floats = |b: &[u8]| b.iter().map(|&v| v as f32 / 255.0).collect::<Vec<f32>>();
+    let (lf, rf) = (floats(&lb), floats(&rb));
+    let t = smf_stereo::rgb_tensor("left", &lb, 96, 64).unwrap();
+    assert_eq!(t.size(), [3, 64, 96]);
+    assert!(t.allclose(&smf_stereo::rgb_tensor("left", &lf, 96, 64).unwrap(), 0.0, 1e-6, false), "u8 / 255 is the float image");
+    assert!(t.allclose(&l, 0.0, 0.5 / 255.0 + 1e-6, false), "the buffer is the image");
+
+    let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
+    let d8 = p.predict_rgb8(&lb, &rb, 96, 64).unwrap();
+    assert_eq!(d8.len(), 64 * 96);
+    let (df, cf) = p.predict_rgb_with_confidence(&lf, &rf, 96, 64, false).unwrap();
+    let close = d8.iter().zip(&df).all(|(a, b)| (a - b).abs() <= 1e-3 * a.abs().max(1.0));
+    assert!(close, "8-bit and float buffers of one image");
+    assert!(cf.iter().all(|&c| c > 0.0 && c <= 1.0));
+    assert_eq!(p.predict_rgb(&lb, &rb, 96, 64).unwrap(), d8);
+
+    let mut bad = lf.clone();
+    bad[3 * (2 * 96 + 5)] = 255.0;
+    let e = p.predict_rgb(&bad, &rf, 96, 64).unwrap_err().to_string();
+    assert!(e.contains("left image") && e.contains("value 255 at row 2, column 5") && e.contains("0..1"), "{e}");
+    bad[3 * (2 * 96 + 5)] = f32::NAN;
+    assert!(p.predict_rgb(&bad, &rf, 96, 64).unwrap_err().to_string().contains("NaN"));
+    let e = p.predict_rgb8(&lb[3..], &rb, 96, 64).unwrap_err().to_string();
+    assert!(e.contains("left image") && e.contains("expected 96x64x3"), "{e}");
+}

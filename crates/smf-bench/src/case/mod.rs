@@ -37,6 +37,9 @@ pub enum Case {
     Cfnet { h: i64, w: i64, maxdisp: i64 },
     /// A full SMFormer forward of a stereo preset (no PyTorch reference exists).
     SmFormer { preset: String, h: i64, w: i64 },
+    /// The shipped `dinov2_vit_s` network on a Motorcycle crop: our `Predictor` against its
+    /// `smf export --format onnx` graph under onnxruntime (CPU).
+    Onnx { h: i64, w: i64 },
 }
 
 impl Case {
@@ -51,6 +54,7 @@ impl Case {
             Case::Hourglass { c, d, h, w } => format!("hourglass_c{c}_{d}x{h}x{w}"),
             Case::Cfnet { h, w, .. } => format!("cfnet_{h}x{w}"),
             Case::SmFormer { preset, h, w } => format!("smformer_{preset}_{h}x{w}"),
+            Case::Onnx { h, w } => format!("onnxruntime_dinov2_vit_s_{h}x{w}"),
         }
     }
 
@@ -61,6 +65,7 @@ impl Case {
             Case::Dinov2 { cfg, h, w } => Some(("dinov2", vfm::params(cfg, *h, *w))),
             Case::SmFormer { .. } => None,
             Case::Cfnet { h, w, maxdisp } => Some(("cfnet", serde_json::json!({"h": h, "w": w, "maxdisp": maxdisp}))),
+            Case::Onnx { h, w } => Some(("onnx", serde_json::json!({"h": h, "w": w}))),
             other => cost::reference(other),
         }
     }
@@ -68,7 +73,19 @@ impl Case {
     /// At most this many timed runs for the whole-network cases (a full SMFormer forward takes about
     /// a minute on 2 shared cores, CFNet at 256×512 about 20 s).
     pub fn max_runs(&self) -> Option<usize> {
-        matches!(self, Case::SmFormer { .. } | Case::Cfnet { .. }).then_some(3)
+        match self {
+            Case::SmFormer { .. } | Case::Cfnet { .. } => Some(3),
+            Case::Onnx { .. } => Some(5),
+            _ => None,
+        }
+    }
+
+    /// What our side writes for the worker before it sets up: the traced network of an ONNX case.
+    pub fn prepare(&self, dir: &Path, opts: &BenchOptions) -> Result<()> {
+        match self {
+            Case::Onnx { h, w } => network::onnx_prepare(*h, *w, dir, opts),
+            _ => Ok(()),
+        }
     }
 
     /// Build our side. `dir` holds the worker's files when [`Case::reference`] is `Some`.
@@ -78,6 +95,7 @@ impl Case {
             Case::Dinov2 { cfg, .. } => vfm::dinov2(cfg, dir, opts),
             Case::Cfnet { maxdisp, .. } => network::cfnet(*maxdisp, dir, opts),
             Case::SmFormer { preset, h, w } => network::smformer(preset, *h, *w, opts),
+            Case::Onnx { .. } => network::onnx(dir, opts),
             other => cost::build(other, dir, opts),
         }
     }

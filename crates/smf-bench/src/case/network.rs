@@ -1,11 +1,12 @@
 //! Whole-network cases: the CFNet baseline against the official-CFNet re-creation, and SMFormer
-//! presets on our side only (no PyTorch SMFormer exists).
+//! presets on our side only (no PyTorch SMFormer exists), and the shipped network against its ONNX
+//! export under onnxruntime.
 
 use super::{read_tensors, take, Forward};
 use crate::options::BenchOptions;
 use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
 use smf_core::Result;
-use smf_stereo::{SmFormer, StereoConfig};
+use smf_stereo::{Predictor, SmFormer, StereoConfig};
 use smf_vfm::config::Precision;
 use std::path::Path;
 use tch::nn::VarStore;
@@ -44,4 +45,28 @@ pub(super) fn smformer(preset: &str, h: i64, w: i64, opts: &BenchOptions) -> Res
     })?;
     let image = || smf_core::imagenet_normalize(&Tensor::rand([1, 3, h, w], (Kind::Float, opts.device)));
     Ok(forward(model, vs, image(), image()))
+}
+
+/// The shipped weights' predictor on the CPU (onnxruntime's side runs there too).
+fn shipped() -> Result<Predictor> {
+    Predictor::from_checkpoint(smf_stereo::trained::shipped_weights(), tch::Device::Cpu)
+}
+
+/// Trace the shipped network at `h × w` into `dir/traced.pt`, which the worker converts to ONNX.
+pub(super) fn onnx_prepare(h: i64, w: i64, dir: &Path, opts: &BenchOptions) -> Result<()> {
+    if opts.device.is_cuda() {
+        return Err(smf_core::Error::invalid("the onnxruntime case", "compares CPU runtimes: run it with --device cpu"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| smf_core::Error::io(dir, e))?;
+    let module = smf_stereo::export::trace(&shipped()?, h, w)?;
+    let path = dir.join("traced.pt");
+    module.save(&path).map_err(|e| smf_core::Error::invalid(path.display().to_string(), e.to_string()))
+}
+
+/// `Predictor::predict` on the worker's pair in 0..1 (what `smf infer` runs): the final disparity.
+pub(super) fn onnx(dir: &Path, _opts: &BenchOptions) -> Result<Forward> {
+    let p = shipped()?;
+    let mut inputs = read_tensors(dir, "inputs")?;
+    let (l, r) = (take(&mut inputs, "left", "inputs", tch::Device::Cpu)?, take(&mut inputs, "right", "inputs", tch::Device::Cpu)?);
+    Ok(Box::new(move || Ok(vec![p.predict(&l, &r)?])))
 }

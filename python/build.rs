@@ -1,0 +1,1 @@
+fn main() { smf_build::link_libtorch() }

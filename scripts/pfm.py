@@ -1,0 +1,17 @@
+"""Reading PFM disparity files (as `smf infer --out d.pfm` writes them) into numpy."""
+import numpy as np
+
+
+def read_pfm(path, dtype=np.float32):
+    """The first channel of a PFM file as an H x W array (float32 unless `dtype`), top row first."""
+    with open(path, "rb") as f:
+        kind = f.readline().strip()
+        if kind not in (b"Pf", b"PF"):
+            raise ValueError(f"{path}: not a PFM file (header {kind!r})")
+        w, h = (int(v) for v in f.readline().split())
+        scale = float(f.readline().strip())
+        channels = 3 if kind == b"PF" else 1
+        data = np.frombuffer(f.read(w * h * channels * 4), dtype="<f4" if scale < 0 else ">f4")
+    if data.size != w * h * channels:
+        raise ValueError(f"{path}: expected {w}x{h}x{channels} floats, found {data.size}")
+    return np.flipud(data.reshape(h, w, channels)[..., 0]).astype(dtype)
