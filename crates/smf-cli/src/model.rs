@@ -37,7 +37,12 @@ pub struct ModelArgs {
     /// runs; default: what the machine (and `ulimit -v`) leaves on CPU, no check on a GPU; 0 = no check.
     #[arg(long)]
     pub max_memory: Option<f64>,
-    /// Run the foundation-model backbone in bfloat16 (CUDA only; outputs stay float32).
+    /// Numeric precision of the whole network (CUDA only; the CPU runs fp32): fp32, tf32 (TF32
+    /// matmuls and cuDNN convolutions) or bf16 (autocast: convolutions and matrix products in
+    /// bfloat16, reductions and softmax in float32; outputs float32).
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: PrecisionArg,
+    /// Run only the foundation-model backbone in bfloat16 (CUDA only; outputs stay float32).
     #[arg(long)]
     pub bf16: bool,
     /// Allow TF32 in CUDA matmuls and cuDNN convolutions (CUDA only). Without it, fp32 means fp32
@@ -50,10 +55,26 @@ pub struct ModelArgs {
     pub seed: Option<i64>,
 }
 
+/// `--precision`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PrecisionArg {
+    /// float32 everywhere (TF32 off).
+    Fp32,
+    /// float32 storage, TF32 tensor-core matmuls and convolutions.
+    Tf32,
+    /// autocast to bfloat16 over the whole network.
+    Bf16,
+}
+
 /// Check that the CUDA-only precisions are asked for on CUDA and apply to the network; set the
 /// process-wide TF32 flag on CUDA.
 pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result<()> {
-    let asked: Vec<&str> = [(args.bf16, "--bf16"), (args.tf32, "--tf32")].iter().filter(|(on, _)| *on).map(|(_, f)| *f).collect();
+    let precision = match args.precision {
+        PrecisionArg::Fp32 => None,
+        PrecisionArg::Tf32 => Some("--precision tf32"),
+        PrecisionArg::Bf16 => Some("--precision bf16"),
+    };
+    let asked: Vec<&str> = [(args.bf16, "--bf16"), (args.tf32, "--tf32")].iter().filter(|(on, _)| *on).map(|(_, f)| *f).chain(precision).collect();
     if !device.is_cuda() {
         if !asked.is_empty() {
             bail!("{} appl{} to CUDA only, but the device is the CPU (--device {}); use --device cuda", asked.join(" and "), if asked.len() == 1 { "ies" } else { "y" }, args.device);
@@ -63,7 +84,7 @@ pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result
     if args.bf16 && cfg.backbone.is_none() {
         bail!("--bf16 runs the foundation-model backbone in bfloat16, and the {:?} network has none", cfg.name);
     }
-    smf_vfm::tf32::set_tf32(args.tf32);
+    smf_vfm::tf32::set_tf32(args.tf32 || args.precision == PrecisionArg::Tf32);
     Ok(())
 }
 
@@ -147,7 +168,8 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
         }
     })
     .with_context(|| format!("building the {:?} network", cfg.name))?;
-    let predictor = Predictor::from_model(vs, model).with_scale(scale)?;
+    let autocast = (args.precision == PrecisionArg::Bf16).then_some(Kind::BFloat16);
+    let predictor = Predictor::from_model(vs, model).with_scale(scale)?.with_autocast(autocast);
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();

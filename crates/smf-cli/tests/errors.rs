@@ -1,7 +1,7 @@
 //! Every bad input exits with status 1 and a message naming the file or flag at fault, never a
 //! panic: missing and unreadable files, corrupt and truncated images, left/right size mismatch,
 //! unsupported extensions, checkpoints that do not fit the config or are corrupt, CUDA asked for
-//! without a GPU, CUDA-only precisions (--bf16, --tf32) on the CPU, and inconsistent flags.
+//! without a GPU, CUDA-only precisions (--precision tf32|bf16, --bf16, --tf32) on the CPU, and inconsistent flags.
 
 mod common;
 
@@ -115,6 +115,11 @@ fn cuda_only_precisions_are_refused_on_the_cpu() {
     fails(&[&base[..], &["--tf32"]].concat(), &["--tf32 applies to CUDA only"]);
     fails(&[&base[..], &["--bf16", "--tf32"]].concat(), &["--bf16 and --tf32 apply to CUDA only"]);
     fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cpu", "--bf16"], &["--bf16 applies to CUDA only"]);
+    fails(&[&base[..], &["--precision", "bf16"]].concat(), &["--precision bf16 applies to CUDA only", "--device cpu"]);
+    fails(&[&base[..], &["--precision", "tf32"]].concat(), &["--precision tf32 applies to CUDA only"]);
+    let o = smf(&[&base[..], &["--precision", "fp64"]].concat());
+    assert!(!o.status.success() && stderr(&o).contains("fp64") && stderr(&o).contains("fp32, tf32, bf16"), "{}", stderr(&o));
+    fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cpu", "--precision", "bf16"], &["--precision bf16 applies to CUDA only"]);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! checkpoint reading with key remapping, crash-safe writes and tensor helpers (padding,
 //! disparity warping, ImageNet normalisation), plus the [`Backbone`] trait.
 
+pub mod autocast;
 pub mod backbone;
 pub mod checkpoint;
 pub mod config;

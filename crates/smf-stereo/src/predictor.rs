@@ -17,6 +17,7 @@ pub struct Predictor {
     vs: VarStore,
     model: SmFormer,
     scale: f64,
+    autocast: Option<Kind>,
 }
 
 /// Bring `[3, H, W]` or `[B, 3, H, W]` RGB in 0..1 to `[B, 3, H, W]` float, checking it.
@@ -105,7 +106,7 @@ impl Predictor {
     pub fn new(cfg: &StereoConfig, device: Device) -> Result<Self> {
         let vs = VarStore::new(device);
         let model = SmFormer::build(&vs, cfg)?;
-        Ok(Self { vs, model, scale: 1.0 })
+        Ok(Self { vs, model, scale: 1.0, autocast: None })
     }
 
     /// Run the network on the pair resized by `scale` (0 < scale ≤ 1: area-averaged down, the
@@ -117,6 +118,19 @@ impl Predictor {
         }
         self.scale = scale;
         Ok(self)
+    }
+
+    /// Run the whole network under libtorch's autocast to `kind` (`Kind::BFloat16`: convolutions
+    /// and matrix products in bfloat16, reductions and the disparity regression's softmax in
+    /// float32, as `torch.autocast`), or in float32 (`None`, the default). Outputs stay float32.
+    pub fn with_autocast(mut self, kind: Option<Kind>) -> Self {
+        self.autocast = kind;
+        self
+    }
+
+    /// The autocast dtype, if any ([`Predictor::with_autocast`]).
+    pub fn autocast(&self) -> Option<Kind> {
+        self.autocast
     }
 
     /// The inference scale (1 = full resolution).
@@ -183,7 +197,7 @@ impl Predictor {
 
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
-        Self { vs, model, scale: 1.0 }
+        Self { vs, model, scale: 1.0, autocast: None }
     }
 
     /// The network.
@@ -255,8 +269,15 @@ impl Predictor {
         Ok(self.run_full(left, right)?.0)
     }
 
-    /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's scale.
+    /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's
+    /// autocast and scale.
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+        let Some(kind) = self.autocast else { return self.run_scaled(left, right) };
+        let (d, sigma) = smf_core::autocast::autocast(self.device(), kind, || self.run_scaled(left, right))?;
+        Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))
+    }
+
+    fn run_scaled(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
         if self.scale == 1.0 {
             return infer_with_uncertainty(&self.model, &l, &r);

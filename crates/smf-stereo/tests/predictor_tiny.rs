@@ -21,12 +21,19 @@ fn tiny_predicts_a_finite_map_of_the_input_size_on_motorcycle() {
     let (lo, hi) = (d.min().double_value(&[]), d.max().double_value(&[]));
     assert!(lo >= 0.0 && hi <= 192.0, "disparities in [0, maxdisp]: {lo} … {hi}");
 
-    // a batch of two crops equals the two crops run one by one; the right view by flipping
+    // a batch of two crops equals the two crops run one by one (libtorch picks other convolution
+    // kernels for batch 1, and the cascade's integer hypotheses of this random network can flip
+    // where the float sums differ: a few pixels may move, the map may not); the right view by flipping
     let (lc, rc) = (common::crop(&l, 96, 200), common::crop(&r, 96, 200));
     let (lb, rb) = (Tensor::cat(&[&lc, &lc.flip([3])], 0), Tensor::cat(&[&rc, &rc.flip([3])], 0));
     let db = p.predict(&lb, &rb).unwrap();
     assert_eq!(db.size(), [2, 96, 200]);
-    assert!(db.get(0).allclose(&p.predict(&lc, &rc).unwrap().get(0), 1e-4, 1e-3, false));
+    let diff = (db.get(0) - p.predict(&lc, &rc).unwrap().get(0)).abs();
+    let moved = diff.gt(0.05).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+    let mean = diff.mean(Kind::Float).double_value(&[]);
+    assert!(moved < 0.03 && mean < 0.02, "batch vs one by one: {moved} of the pixels moved by > 0.05 px, mean {mean} px");
+    let same = p.predict(&Tensor::cat(&[&lc, &lc], 0), &Tensor::cat(&[&rc, &rc], 0)).unwrap();
+    assert!(same.get(0).equal(&same.get(1)), "the items of a batch do not see each other");
     let (dl, dr) = p.predict_both(&lc, &rc).unwrap();
     assert_eq!((dl.size(), dr.size()), (vec![1, 96, 200], vec![1, 96, 200]));
     let manual = p.predict(&rc.flip([3]), &lc.flip([3])).unwrap().flip([2]);
@@ -79,4 +86,22 @@ fn rgb_buffers_of_8_bit_and_float_values_give_one_disparity() {
     assert!(p.predict_rgb(&bad, &rf, 96, 64).unwrap_err().to_string().contains("NaN"));
     let e = p.predict_rgb8(&lb[3..], &rb, 96, 64).unwrap_err().to_string();
     assert!(e.contains("left image") && e.contains("expected 96x64x3"), "{e}");
+}
+
+#[test]
+fn the_whole_network_runs_under_bfloat16_autocast_close_to_float32() {
+    let shipped = smf_stereo::trained::shipped_weights();
+    let p = Predictor::from_checkpoint(&shipped, Device::Cpu).unwrap();
+    let (l, r) = (common::crop(&common::motorcycle("im0.png"), 128, 256), common::crop(&common::motorcycle("im1.png"), 128, 256));
+    let fp32 = p.predict(&l, &r).unwrap();
+    let p = p.with_autocast(Some(Kind::BFloat16));
+    assert_eq!(p.autocast(), Some(Kind::BFloat16));
+    let (bf16, conf) = p.predict_with_confidence(&l, &r, false).unwrap();
+    assert_eq!((bf16.kind(), conf.kind()), (Kind::Float, Kind::Float), "outputs stay float32");
+    assert!(finite(&bf16) && finite(&conf));
+    assert!(!smf_core::autocast::is_enabled(Device::Cpu), "autocast is off again after the call");
+    let diff = (&bf16 - &fp32).abs();
+    let (mean, changed) = (diff.mean(Kind::Float).double_value(&[]), diff.gt(1e-6).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]));
+    assert!(changed > 0.1, "autocast changed the arithmetic ({changed} of the pixels moved)");
+    assert!(mean < 0.5, "bfloat16 stays close to float32: mean |diff| {mean} px");
 }
