@@ -9,9 +9,11 @@
 #   bench_bf16   the ViT-L encoder and the whole sam_vit_l with --bf16 (CFNet has no encoder to cast)
 #   inputs       (tiny size only) a 128x256 crop of Motorcycle for the infer steps
 #   infer_fp32   smf infer on Motorcycle (sam_vit_l, seeded random weights or --checkpoint), EPE vs GT
-#   infer_bf16   the same with --bf16
+#   infer_bf16   the same with --bf16 (the foundation model in bfloat16)
+#   infer_amp_bf16  the same with --precision bf16 (the whole network under autocast)
 #   infer_fp32_again   the fp32 run once more (same seed), for the noise floor of the comparison
 #   disp_diff_bf16     |bf16 - fp32| over the whole map and the EPE difference on the GT pixels (CUDA only)
+#   disp_diff_amp_bf16 the same for --precision bf16 (CUDA only)
 #   disp_diff_fp32     the same between the two fp32 runs (exactly 0 on the CPU)
 #   train_step   smf train: the dual-branch self-supervised step of sam_vit_l at 320x832, batch 1, timed
 #   dist_1rank   smf-dist-selftest verify nccl cuda, one rank           (CPU: gloo cpu)
@@ -204,9 +206,11 @@ step bench_bf16 90 "${BF16_EXPECT[@]}" -- "$BIN/smf-bench" --device "$DEVICE" --
 rm -f "$WORK"/disp_*.pfm # never compare the maps of an earlier run
 step infer_fp32 90 -- "${INFER[@]}" --out "$WORK/disp_fp32.pfm"
 step infer_bf16 90 "${BF16_EXPECT[@]}" -- "${INFER[@]}" --bf16 --out "$WORK/disp_bf16.pfm"
+step infer_amp_bf16 90 "${BF16_EXPECT[@]}" -- "${INFER[@]}" --precision bf16 --out "$WORK/disp_amp_bf16.pfm"
 step infer_fp32_again 90 -- "${INFER[@]}" --out "$WORK/disp_fp32_again.pfm"
 DIFF=("$PY" scripts/device_check.py disp-diff "$WORK/disp_fp32.pfm")
 [ $CUDA = 1 ] && step disp_diff_bf16 30 -- "${DIFF[@]}" "$WORK/disp_bf16.pfm" --gt "$MOTO/disp0GT.pfm"
+[ $CUDA = 1 ] && step disp_diff_amp_bf16 30 -- "${DIFF[@]}" "$WORK/disp_amp_bf16.pfm" --gt "$MOTO/disp0GT.pfm"
 step disp_diff_fp32 30 -- "${DIFF[@]}" "$WORK/disp_fp32_again.pfm" --gt "$MOTO/disp0GT.pfm"
 rm -rf "$WORK/train"
 step train_step 150 -- train_step

@@ -104,6 +104,7 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
         ("inputs", "ok"),
         ("infer_fp32", "ok"),
         ("infer_bf16", "expected-error"),
+        ("infer_amp_bf16", "expected-error"),
         ("infer_fp32_again", "ok"),
         ("disp_diff_fp32", "ok"),
         ("train_step", "ok"),
@@ -123,7 +124,7 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
         assert!(log.contains(case), "no `{case}` line:\n{log}");
     }
     assert!(!log.contains("error=\""), "a bench case failed:\n{log}");
-    assert!(log.contains("apply to CUDA only") && log.contains("--bf16 applies to CUDA only"), "{log}");
+    assert!(log.contains("apply to CUDA only") && log.contains("--bf16 applies to CUDA only") && log.contains("--precision bf16 applies to CUDA only"), "{log}");
     assert!(log.contains("train_step steps=2 ") && log.contains("finite=True"), "{log}");
     assert!(log.contains("verify ok: gloo on Cpu via Cpu, rank 1 of 2"), "{log}");
     // seeded random weights: the second fp32 run is the first one exactly
