@@ -256,6 +256,12 @@ fn main() -> Result<()> {
             "--seed" => seed = args.next().context("--seed needs a value")?.parse().context("--seed")?,
             "--work-dir" => dir = args.next().context("--work-dir needs a folder")?.into(),
             "--crash-dir" => crash_dir = args.next().context("--crash-dir needs a folder")?.into(),
+            "--help" | "-h" => {
+                let seeds = tempfile::tempdir().context("a temporary folder for the seeds")?;
+                let names: Vec<&str> = targets(seeds.path())?.iter().map(|t| t.name).collect();
+                println!("usage: {USAGE}\n\nMutation-fuzz each file reader for N seconds (default 10), one `fuzz <target> seconds= execs= crashes=` line each.\ntargets: {}", names.join(", "));
+                return Ok(());
+            }
             other => bail!("unknown argument {other:?} ({USAGE})"),
         }
     }

@@ -55,6 +55,16 @@ fn machine() -> String {
     format!("nproc={nproc} cpu={cpu:?} torch={}", env!("SMF_TORCH_VERSION"))
 }
 
+/// A benchmark counts only from a quiet machine: say so loudly when the 1-minute load average
+/// is 1 or more at the start (the two sides slow down differently under contention).
+fn warn_if_loaded() {
+    let one: f64 = loadavg().split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    if one >= 1.0 {
+        eprintln!("WARNING: load average {one:.2} >= 1 at the start: this machine is not quiet, and ratios measured under load are not comparable (stop other builds, tests and jobs first)");
+        println!("# warning: not a quiet machine (loadavg {one:.2} >= 1); these ratios do not count");
+    }
+}
+
 fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
 }
@@ -92,6 +102,7 @@ fn main() -> ExitCode {
     }
     println!("# smf-bench device={} threads={} n={} warmup={} tf32={} bf16={}", opts.device_name(), opts.threads, opts.n, opts.warmup, opts.tf32, opts.bf16);
     println!("# machine {} loadavg=\"{}\"", machine(), loadavg());
+    warn_if_loaded();
     let mut worker = match TorchWorker::start() {
         Ok(w) => w,
         Err(e) => {
