@@ -96,6 +96,9 @@ def test_wrong_shapes_raise_value_error(predictor, crop):
     rgba = np.concatenate([left, left[..., :1]], axis=2)
     with pytest.raises(ValueError, match="H x W x 3"):
         predictor.predict(rgba, rgba)
+    small = np.ascontiguousarray(left[:20, :20])
+    with pytest.raises(ValueError, match=r"images: 20x20; the network needs at least 64x64 px"):
+        predictor.predict(small, small)
     with pytest.raises(TypeError, match="uint8"):
         predictor.predict(left.astype(np.int64), right.astype(np.int64))
 

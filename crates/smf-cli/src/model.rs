@@ -88,9 +88,6 @@ pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result
     Ok(())
 }
 
-/// The smallest image side (px) the network gives a meaningful disparity for: its coarsest
-/// level is 1/32 of the input, and the cost volume needs at least two cells of it across.
-pub const MIN_SIDE: usize = 64;
 /// The largest `--max-disp` accepted before any image is seen.
 pub const MAX_DISP_LIMIT: i64 = 1 << 14;
 
@@ -195,17 +192,14 @@ pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<
     Ok(LoadSummary { renamed, dropped, loaded: report.loaded })
 }
 
-/// Check one pair before the network runs on it: the size is at least [`MIN_SIDE`], an explicit
+/// Check one pair before the network runs on it: the size is at least `Predictor::MIN_SIDE`, an explicit
 /// `--max-disp` is no larger than the image is wide (rounded up to the network's multiple of
 /// 32), and the estimated memory fits the budget (see [`crate::memory`]).
 pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<()> {
     let (w, h) = (img.width, img.height);
     // the network runs at the predictor's scale (see `--scale`)
+    p.check_size(h, w).with_context(|| name.to_string())?;
     let (sh, sw) = p.network_size(h, w);
-    if sw < MIN_SIDE || sh < MIN_SIDE {
-        let at = if p.scale() < 1.0 { format!(" at inference scale {:.3}", p.scale()) } else { String::new() };
-        bail!("{name}: the images are {w}x{h}{at}; the network needs at least {MIN_SIDE}x{MIN_SIDE} px (its coarsest level is 1/32 of the input)");
-    }
     let m = StereoConfig::INPUT_MULTIPLE;
     let widest = (w as i64 + m - 1) / m * m;
     if let Some(d) = args.max_disp.filter(|d| *d > widest) {

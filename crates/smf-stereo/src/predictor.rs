@@ -138,6 +138,22 @@ impl Predictor {
         self.scale
     }
 
+    /// The smallest side (px) the network gives a meaningful disparity for: its coarsest level is
+    /// 1/32 of the input, and the cost volume needs at least two cells of it across.
+    pub const MIN_SIDE: usize = 64;
+
+    /// Refuse a `height × width` pair that runs below [`Predictor::MIN_SIDE`] at the predictor's
+    /// scale (every `predict*` call checks this before the network runs).
+    pub fn check_size(&self, height: usize, width: usize) -> Result<()> {
+        let (sh, sw) = self.network_size(height, width);
+        if sw < Self::MIN_SIDE || sh < Self::MIN_SIDE {
+            let at = if self.scale < 1.0 { format!(" at inference scale {:.3}", self.scale) } else { String::new() };
+            let m = Self::MIN_SIDE;
+            return Err(Error::invalid("images", format!("{width}x{height}{at}; the network needs at least {m}x{m} px (its coarsest level is 1/32 of the input)")));
+        }
+        Ok(())
+    }
+
     /// The size `(height, width)` the network runs at for a pair of `height × width` pixels.
     pub fn network_size(&self, height: usize, width: usize) -> (usize, usize) {
         let at = |n: usize| ((n as f64 * self.scale).round() as usize).max(1);
@@ -272,6 +288,8 @@ impl Predictor {
     /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's
     /// autocast and scale.
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+        let s = left.size();
+        self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
         let Some(kind) = self.autocast else { return self.run_scaled(left, right) };
         let (d, sigma) = smf_core::autocast::autocast(self.device(), kind, || self.run_scaled(left, right))?;
         Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))

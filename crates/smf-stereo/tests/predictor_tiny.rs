@@ -53,6 +53,9 @@ fn bad_inputs_are_errors_naming_the_image() {
     assert!(e.contains("left image"), "{e}");
     let nan = ok.copy().fill_(f64::NAN);
     assert!(p.predict(&ok, &nan).unwrap_err().to_string().contains("finite"));
+    let small = Tensor::rand([3, 20, 20], (Kind::Float, Device::Cpu));
+    let e = p.predict(&small, &small).unwrap_err().to_string();
+    assert!(e.contains("20x20") && e.contains("at least 64x64"), "{e}");
 }
 
 #[test]
