@@ -5,12 +5,21 @@ mod common;
 use smf_stereo::{Predictor, StereoConfig};
 use tch::{Device, Kind, Tensor};
 
+/// Every test here builds a network from libtorch's global generator: one at a time, so that each
+/// seeded network is the same whatever the harness runs beside it.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn finite(t: &Tensor) -> bool {
     t.isfinite().all().int64_value(&[]) == 1
 }
 
 #[test]
 fn tiny_predicts_a_finite_map_of_the_input_size_on_motorcycle() {
+    let _serial = serial();
     tch::manual_seed(0);
     let (l, r) = (common::motorcycle("im0.png"), common::motorcycle("im1.png"));
     assert_eq!(l.size(), [3, 500, 741]);
@@ -43,6 +52,7 @@ fn tiny_predicts_a_finite_map_of_the_input_size_on_motorcycle() {
 
 #[test]
 fn bad_inputs_are_errors_naming_the_image() {
+    let _serial = serial();
     let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
     let ok = Tensor::rand([3, 64, 64], (Kind::Float, Device::Cpu));
     let e = p.predict(&(&ok * 255.0), &ok).unwrap_err().to_string();
@@ -60,6 +70,7 @@ fn bad_inputs_are_errors_naming_the_image() {
 
 #[test]
 fn rgb_buffers_of_8_bit_and_float_values_give_one_disparity() {
+    let _serial = serial();
     tch::manual_seed(0);
     let l = common::crop(&common::motorcycle("im0.png"), 64, 96).squeeze_dim(0);
     let r = common::crop(&common::motorcycle("im1.png"), 64, 96).squeeze_dim(0);
@@ -93,6 +104,7 @@ fn rgb_buffers_of_8_bit_and_float_values_give_one_disparity() {
 
 #[test]
 fn the_whole_network_runs_under_bfloat16_autocast_close_to_float32() {
+    let _serial = serial();
     let shipped = smf_stereo::trained::shipped_weights();
     let p = Predictor::from_checkpoint(&shipped, Device::Cpu).unwrap();
     let (l, r) = (common::crop(&common::motorcycle("im0.png"), 128, 256), common::crop(&common::motorcycle("im1.png"), 128, 256));
