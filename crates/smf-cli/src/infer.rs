@@ -469,7 +469,7 @@ pub fn run(a: InferArgs) -> Result<()> {
     check_outputs(&a, &targets, ds.as_ref())?;
     let first = ds.get(0).with_context(|| format!("reading pair 1/{} ({})", ds.len(), ds.name()))?;
     check_sample(&a, &targets, &first)?;
-    let predictor = model::predictor(&a.model)?;
+    let predictor = model::fit_memory(model::predictor(&a.model)?, &a.model, &first.name, &first.left)?;
     let stats = stream(&a, &targets, &predictor, ds.as_ref(), first)?;
     eprintln!("{} pair(s) done", ds.len());
     println!("{}", stats.summary());

@@ -42,6 +42,12 @@ pub struct ModelArgs {
     /// bfloat16, reductions and softmax in float32; outputs float32).
     #[arg(long, value_enum, default_value = "fp32")]
     pub precision: PrecisionArg,
+    /// Run each pair in overlapping horizontal strips of this many rows (at the network's size; a
+    /// multiple of 32, at least 128), so that memory grows with the strip, not the image. Default:
+    /// one pass, or (`smf infer`) strips of the tallest height that fits the memory budget when
+    /// a pair would not fit in one pass.
+    #[arg(long)]
+    pub strip_rows: Option<usize>,
     /// Run only the foundation-model backbone in bfloat16 (CUDA only; outputs stay float32).
     #[arg(long)]
     pub bf16: bool,
@@ -166,7 +172,7 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     })
     .with_context(|| format!("building the {:?} network", cfg.name))?;
     let autocast = (args.precision == PrecisionArg::Bf16).then_some(Kind::BFloat16);
-    let predictor = Predictor::from_model(vs, model).with_scale(scale)?.with_autocast(autocast);
+    let predictor = Predictor::from_model(vs, model).with_scale(scale)?.with_autocast(autocast).with_strip_rows(args.strip_rows).context("--strip-rows")?;
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();
@@ -206,7 +212,29 @@ pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> 
         bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
     }
     let budget = crate::memory::budget(args.max_memory, p.device())?;
-    crate::memory::check(name, p.config(), sw, sh, budget)
+    crate::memory::check(name, p.config(), sw, p.strip_rows().map_or(sh, |r| r.min(sh)), budget)
+}
+
+/// `p`, set to run in strips when a `img`-sized pair would not fit the memory budget in one pass
+/// and `--strip-rows` was not given: strips of the tallest height (a multiple of 32) that fits.
+pub fn fit_memory(p: Predictor, args: &ModelArgs, name: &str, img: &Image) -> Result<Predictor> {
+    let budget = crate::memory::budget(args.max_memory, p.device())?;
+    let (sh, sw) = p.network_size(img.height, img.width);
+    let Some(budget) = budget.filter(|_| args.strip_rows.is_none()) else { return Ok(p) };
+    let need = |rows: usize| crate::memory::estimate_bytes(p.config(), sw, rows);
+    if need(sh) <= budget {
+        return Ok(p);
+    }
+    let min = smf_stereo::strips::MIN_ROWS;
+    let Some(rows) = (min..sh).step_by(32).rev().find(|&r| need(r) <= budget) else { return Ok(p) };
+    eprintln!(
+        "note: {name}: a {}x{} pass needs about {:.1} GiB, more than the {:.1} GiB budget: running in strips of {rows} rows (--strip-rows)",
+        sw,
+        sh,
+        need(sh) / (1u64 << 30) as f64,
+        budget / (1u64 << 30) as f64
+    );
+    Ok(p.with_strip_rows(Some(rows))?)
 }
 
 thread_local! {

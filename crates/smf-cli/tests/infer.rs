@@ -255,3 +255,21 @@ fn a_500_frame_sequence_streams_with_flat_memory_and_a_throughput_summary() {
     assert!(long["fps"] > 0.0 && long["p95_ms"] >= long["p50_ms"] && long["p50_ms"] > 0.0, "{long:?}");
     assert!(long["peak_rss_mb"] > 0.0 && long["peak_rss_mb"] <= short["peak_rss_mb"] * 1.1 + 32.0, "memory grew: {short:?} -> {long:?}");
 }
+
+/// A pair whose one-pass estimate is over `--max-memory` runs in strips of the tallest height that
+/// fits (said on stderr), exactly as with that `--strip-rows`; a bad `--strip-rows` is refused.
+#[test]
+fn a_pair_over_the_memory_budget_runs_in_strips() {
+    let m = motorcycle();
+    let dir = scratch().join("strips");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (auto, explicit) = (dir.join("auto.pfm"), dir.join("explicit.pfm"));
+    let ck = &checkpoints().plain;
+    let (l, r) = (m.join("im0.png"), m.join("im1.png"));
+    let base = ["infer", "--checkpoint", s(ck), "--device", "cpu", "--left", s(&l), "--right", s(&r)];
+    let (_, err) = ok(&[&base[..], &["--out", s(&auto), "--max-memory", "0.2"]].concat());
+    assert!(err.contains("more than the 0.2 GiB budget: running in strips of 320 rows"), "{err}");
+    ok(&[&base[..], &["--out", s(&explicit), "--strip-rows", "320"]].concat());
+    assert_eq!(read_disparity(&auto).unwrap(), read_disparity(&explicit).unwrap());
+    fails(&[&base[..], &["--out", s(&explicit), "--strip-rows", "100"]].concat(), &["--strip-rows", "100", "multiple of 32"]);
+}

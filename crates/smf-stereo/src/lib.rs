@@ -40,6 +40,7 @@ pub mod output;
 pub mod predictor;
 pub mod regression;
 pub mod sampler;
+pub mod strips;
 pub mod trained;
 pub mod volume;
 

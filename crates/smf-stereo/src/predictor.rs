@@ -18,6 +18,7 @@ pub struct Predictor {
     model: SmFormer,
     scale: f64,
     autocast: Option<Kind>,
+    strip_rows: Option<usize>,
 }
 
 /// Bring `[3, H, W]` or `[B, 3, H, W]` RGB in 0..1 to `[B, 3, H, W]` float, checking it.
@@ -106,7 +107,7 @@ impl Predictor {
     pub fn new(cfg: &StereoConfig, device: Device) -> Result<Self> {
         let vs = VarStore::new(device);
         let model = SmFormer::build(&vs, cfg)?;
-        Ok(Self { vs, model, scale: 1.0, autocast: None })
+        Ok(Self { vs, model, scale: 1.0, autocast: None, strip_rows: None })
     }
 
     /// Run the network on the pair resized by `scale` (0 < scale ≤ 1: area-averaged down, the
@@ -126,6 +127,30 @@ impl Predictor {
     pub fn with_autocast(mut self, kind: Option<Kind>) -> Self {
         self.autocast = kind;
         self
+    }
+
+    /// Run pairs taller than `rows` (at the network's size; a multiple of 32, ≥ 128) in
+    /// overlapping horizontal strips of that many rows ([`crate::strips`]), so that memory grows
+    /// with the strip instead of the image; `None` (the default) runs every pair in one pass.
+    pub fn with_strip_rows(mut self, rows: Option<usize>) -> Result<Self> {
+        if let Some(r) = rows.filter(|&r| r < crate::strips::MIN_ROWS || r % 32 != 0) {
+            return Err(Error::invalid("strip rows", format!("{r}: must be a multiple of 32 and at least {}", crate::strips::MIN_ROWS)));
+        }
+        self.strip_rows = rows;
+        Ok(self)
+    }
+
+    /// The strip height, if pairs run in strips ([`Predictor::with_strip_rows`]).
+    pub fn strip_rows(&self) -> Option<usize> {
+        self.strip_rows
+    }
+
+    /// One eval-mode pass at the network's size, in strips when asked.
+    fn pass(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+        match self.strip_rows {
+            Some(rows) => crate::strips::infer_in_strips(&self.model, left, right, rows),
+            None => infer_with_uncertainty(&self.model, left, right),
+        }
     }
 
     /// The autocast dtype, if any ([`Predictor::with_autocast`]).
@@ -213,7 +238,7 @@ impl Predictor {
 
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
-        Self { vs, model, scale: 1.0, autocast: None }
+        Self { vs, model, scale: 1.0, autocast: None, strip_rows: None }
     }
 
     /// The network.
@@ -298,13 +323,13 @@ impl Predictor {
     fn run_scaled(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
         if self.scale == 1.0 {
-            return infer_with_uncertainty(&self.model, &l, &r);
+            return self.pass(&l, &r);
         }
         let s = l.size();
         let (h, w) = self.network_size(s[2] as usize, s[3] as usize);
         let small = [h as i64, w as i64];
         let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
-        let (d, sigma) = infer_with_uncertainty(&self.model, &down(&l)?, &down(&r)?)?;
+        let (d, sigma) = self.pass(&down(&l)?, &down(&r)?)?;
         // back to full size; disparities (and their spread) grow by the exact width ratio
         let up = |t: &Tensor| -> Result<Tensor> { Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)) };
         Ok((up(&d)?, up(&sigma)?))

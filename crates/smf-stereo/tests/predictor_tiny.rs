@@ -120,3 +120,28 @@ fn the_whole_network_runs_under_bfloat16_autocast_close_to_float32() {
     assert!(changed > 0.1, "autocast changed the arithmetic ({changed} of the pixels moved)");
     assert!(mean < 0.5, "bfloat16 stays close to float32: mean |diff| {mean} px");
 }
+
+/// Strips of 256 rows against one pass on the whole real Motorcycle pair with the shipped weights:
+/// the same accuracy against the ground truth (within 10 % of the EPE). Not the same map: the
+/// ViT's global attention and the 3-D aggregation see only the strip, and about a third of the
+/// pixels move by more than 1 px (this network's own error is about 5 px).
+#[test]
+fn strips_reproduce_the_one_pass_map_on_motorcycle() {
+    let _serial = serial();
+    let (l, r) = (common::motorcycle("im0.png"), common::motorcycle("im1.png"));
+    let gt = smf_data::formats::read_disparity(smf_core::workspace_root().join("data/motorcycle/disp0GT.pfm")).unwrap();
+    let gt = Tensor::from_slice(&gt.data).view([1, 500, 741]);
+    let valid = gt.isfinite().logical_and(&gt.gt(0.0));
+    let p = Predictor::from_checkpoint(smf_stereo::trained::shipped_weights(), Device::Cpu).unwrap();
+    let one = p.predict(&l, &r).unwrap();
+    let p = p.with_strip_rows(Some(256)).unwrap();
+    assert_eq!(smf_stereo::strips::starts(500, 256), [0, 192, 244]);
+    let strips = p.predict(&l, &r).unwrap();
+    let epe = |d: &Tensor| (d - &gt).abs().masked_select(&valid).mean(Kind::Float).double_value(&[]);
+    let (e1, e2) = (epe(&one), epe(&strips));
+    let diff = (&strips - &one).abs();
+    let moved = diff.gt(1.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+    println!("one pass EPE {e1:.3} px, strips {e2:.3} px; {:.2} % of the pixels moved by > 1 px", 100.0 * moved);
+    assert!((e2 - e1).abs() < 0.1 * e1, "EPE {e1} vs {e2}");
+    assert!(diff.isfinite().all().int64_value(&[]) == 1 && moved < 0.6, "{moved} of the pixels moved by more than 1 px");
+}

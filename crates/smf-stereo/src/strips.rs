@@ -1,0 +1,91 @@
+//! Inference in horizontal strips, for pairs whose cost volumes do not fit in memory at once: the
+//! rows are cut into overlapping strips of the full width (so every epipolar line and the whole
+//! disparity range stay inside a strip), each strip runs through the network on its own, and the
+//! overlaps are blended with linear ramps. Memory grows with the strip, not the image; the result
+//! differs from one pass only where the network's context (the ViT's global attention, the 3-D
+//! aggregation's receptive field) would have reached across a cut.
+
+use crate::model::SmFormer;
+use crate::predictor::infer_with_uncertainty;
+use smf_core::{Error, Result};
+use tch::{Kind, Tensor};
+
+/// Rows two neighbouring strips share (blended); a multiple of 32.
+pub const OVERLAP: usize = 64;
+
+/// The smallest strip: below it the overlap would dominate.
+pub const MIN_ROWS: usize = 128;
+
+/// Start rows of the strips of `rows` (a multiple of 32, ≥ [`MIN_ROWS`]) covering `height` rows:
+/// every `rows - OVERLAP`, the last one flush with the bottom.
+pub fn starts(height: usize, rows: usize) -> Vec<usize> {
+    if height <= rows {
+        return vec![0];
+    }
+    let step = rows - OVERLAP;
+    let mut s: Vec<usize> = (0..).map(|i| i * step).take_while(|&y| y + rows < height).collect();
+    s.push(height - rows);
+    s
+}
+
+/// Blending weight of each row of a strip starting at `y0` (`rows` long, clipped to `height`):
+/// a ramp from 0 over the first `OVERLAP` rows unless the strip is the first, down to 0 over the
+/// last `OVERLAP` rows unless it is the last; 1 elsewhere.
+fn weights(y0: usize, rows: usize, height: usize, first: bool, last: bool) -> Vec<f32> {
+    let n = rows.min(height - y0);
+    (0..n)
+        .map(|i| {
+            let up = if first { 1.0 } else { ((i as f32 + 0.5) / OVERLAP as f32).min(1.0) };
+            let down = if last { 1.0 } else { ((n - i) as f32 - 0.5) / OVERLAP as f32 }.min(1.0);
+            up.min(down)
+        })
+        .collect()
+}
+
+/// [`infer_with_uncertainty`] of `[B, 3, H, W]` pairs in strips of `rows` rows (see the module
+/// documentation); one pass when the pair is no taller than a strip.
+pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: usize) -> Result<(Tensor, Tensor)> {
+    if rows < MIN_ROWS || rows % 32 != 0 {
+        return Err(Error::invalid("strip rows", format!("{rows}: must be a multiple of 32 and at least {MIN_ROWS}")));
+    }
+    let s = left.size();
+    let (b, h, w) = (s[0], s[2] as usize, s[3]);
+    if h <= rows {
+        return infer_with_uncertainty(model, left, right);
+    }
+    let opts = (Kind::Float, left.device());
+    let (disp, sigma, total) = (Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([1, h as i64, 1], opts)?);
+    let all = starts(h, rows);
+    for (k, &y0) in all.iter().enumerate() {
+        let n = rows.min(h - y0) as i64;
+        let (l, r) = (left.f_narrow(2, y0 as i64, n)?, right.f_narrow(2, y0 as i64, n)?);
+        let (d, u) = infer_with_uncertainty(model, &l, &r)?;
+        let wt = Tensor::f_from_slice(&weights(y0, rows, h, k == 0, k + 1 == all.len()))?.f_to(left.device())?.f_view([1, n, 1])?;
+        let _ = disp.f_narrow(1, y0 as i64, n)?.f_add_(&(d * &wt))?;
+        let _ = sigma.f_narrow(1, y0 as i64, n)?.f_add_(&(u * &wt))?;
+        let _ = total.f_narrow(1, y0 as i64, n)?.f_add_(&wt)?;
+    }
+    Ok((disp.f_div(&total)?, sigma.f_div(&total)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strips_cover_every_row_with_a_positive_weight() {
+        assert_eq!(starts(100, 128), [0]);
+        assert_eq!(starts(300, 128), [0, 64, 128, 172]);
+        for (h, rows) in [(300, 128), (2000, 256), (700, 640), (1000, 128)] {
+            let s = starts(h, rows);
+            let mut sum = vec![0f32; h];
+            for (k, &y0) in s.iter().enumerate() {
+                for (i, w) in weights(y0, rows, h, k == 0, k + 1 == s.len()).into_iter().enumerate() {
+                    sum[y0 + i] += w;
+                }
+            }
+            assert!(sum.iter().all(|&v| v > 0.0), "{h}/{rows}: a row no strip weighs");
+            assert_eq!(*s.last().unwrap() + rows, h, "{h}/{rows}: the last strip ends at the bottom");
+        }
+    }
+}
