@@ -35,6 +35,9 @@ tasks:
   bench    ours vs PyTorch side by side, `bench <name> smf_ms= torch_ms= ratio=` lines (args: smf-bench --help)
   fuzz     mutation-fuzz every file reader, `fuzz <target> seconds= execs= crashes=` lines
            (args: --seconds N per target [default 10], --target NAME, --seed S)
+  full-res the full-resolution check: a photo-textured synthetic 2900x2000 pair with exact disparity
+           up to 800 px (target/full-res/), then `smf infer --max-disp 800 --scale 1 --max-memory 8`
+           with the shipped weights (strips chosen to fit; peak memory, time and EPE); args go to smf infer
   device-pack  build and stage the GPU check (binaries, scripts, configs, Motorcycle) into
            device-pack/ (< 64 MiB) for a machine without Rust; `device-pack --help`
 ";
@@ -55,6 +58,7 @@ fn main() -> Result<()> {
         "parity" => parity::parity(&rest),
         "bench" => bench::bench(&rest),
         "fuzz" => fuzz(&rest),
+        "full-res" => full_res(&rest),
         "device-pack" => pack::device_pack(&rest),
         "" | "help" | "--help" | "-h" => {
             print!("{HELP}");
@@ -319,6 +323,30 @@ sd = collections.OrderedDict(w=torch.arange(6.).view(2, 3), b=torch.zeros(3, dty
 torch.save({'epoch': 1, 'state_dict': sd}, sys.argv[1])\n";
     run(Command::new(setup::venv_python()).args(["-c", script]).arg(seeds.join("seed.pth")))?;
     run(cargo().args(["run", "--quiet", "--release", "-p", "smf-fuzz", "--"]).args(extra))
+}
+
+/// `cargo xtask full-res [smf infer args]`: render the full-resolution pair once (the smf-data
+/// `synthetic_pair` example) and run the shipped network over it at full resolution and the whole
+/// 800 px range inside an 8 GiB budget, timed (`/usr/bin/time -v` when present, for the peak RSS).
+fn full_res(extra: &[String]) -> Result<()> {
+    setup::ensure()?;
+    data()?;
+    let dir = root().join("target/full-res");
+    if !dir.join("disp0GT.pfm").is_file() {
+        let args = [dir.to_string_lossy().into_owned(), "2900".into(), "2000".into(), "800".into(), root().join("data/textures").to_string_lossy().into_owned()];
+        run(cargo().args(["run", "--quiet", "--release", "-p", "smf-data", "--example", "synthetic_pair", "--"]).args(&args))?;
+    }
+    let f = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    let infer = ["infer", "--checkpoint", SHIPPED, "--device", "cpu", "--max-disp", "800", "--scale", "1", "--max-memory", "8"].map(String::from);
+    let files = ["--left".into(), f("im0.png"), "--right".into(), f("im1.png"), "--gt".into(), f("disp0GT.pfm"), "--out".into(), f("disparity.pfm")];
+    run(cargo().args(["build", "--quiet", "--release", "-p", "smf-cli"]))?;
+    let smf = root().join("target/release/smf");
+    let timed = Path::new("/usr/bin/time").is_file();
+    let mut cmd = if timed { Command::new("/usr/bin/time") } else { Command::new(&smf) };
+    if timed {
+        cmd.arg("-v").arg(&smf);
+    }
+    run(cmd.args(infer).args(files).args(extra).current_dir(root()))
 }
 
 fn doctor() -> Result<()> {
