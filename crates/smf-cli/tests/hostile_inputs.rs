@@ -155,7 +155,8 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     write_png8(d.join("l1000.png"), &big).unwrap();
     write_png8(d.join("r1000.png"), &big).unwrap();
     let big_args = "$SMF infer --left l1000.png --right r1000.png --out o.pfm --device cpu";
-    hostile("over the memory budget", &d, &format!("{big_args} --max-memory 0.5"), &["l1000", "1000x1000", "GiB", "--max-memory"]);
+    // over budget even in the smallest strips (a larger budget runs it in strips: tests/infer.rs)
+    hostile("over the memory budget", &d, &format!("{big_args} --max-memory 0.02"), &["l1000", "1000x1000", "GiB", "--max-memory"]);
     // an allocation that fails all the same (the estimate switched off) is an error naming the input
     hostile("allocation failure", &d, &format!("ulimit -v 3800000; {big_args} --max-memory 0"), &["l1000 (1000x1000)", "out of memory"]);
 
