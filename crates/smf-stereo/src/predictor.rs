@@ -209,8 +209,7 @@ impl Predictor {
     /// Left-view disparity (px, row-major `height × width`) of two interleaved 8-bit RGB buffers
     /// (`height × width × 3` bytes each, as `image::RgbImage::as_raw` holds them).
     pub fn predict_rgb8(&self, left: &[u8], right: &[u8], width: usize, height: usize) -> Result<Vec<f32>> {
-        let d = self.predict(&rgb_tensor("left image", left, width, height)?, &rgb_tensor("right image", right, width, height)?)?;
-        to_vec(&d)
+        self.predict_rgb(left, right, width, height)
     }
 
     /// [`Predictor::predict_with_confidence`] of two interleaved RGB buffers (`height × width × 3`,
