@@ -13,13 +13,12 @@ Commands:
 
 KIND: sam (segment_anything's ImageEncoderViT blocks), dinov2 (transformers' Dinov2Model),
 gwc_volume / concat_volume / warped_volume / hourglass / cfnet (the official-CFNet re-creation in
-scripts/stereo_cfnet_names.py).
+scripts/stereo_cfnet_names.py), smformer (the whole network, scripts/smformer_ref.py), onnx.
 """
 import json
 import pathlib
 import sys
 import time
-from functools import partial
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -28,10 +27,9 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
 
+import smformer_ref  # noqa: E402
 import stereo_cfnet_names as cfnet_ref  # noqa: E402
-import vfm_reference  # noqa: E402
-
-vfm_reference.torch, vfm_reference.F = torch, F  # the module binds these in its own main()
+import vfm_encoders  # noqa: E402
 
 
 def reset_peak_rss():
@@ -60,55 +58,14 @@ def randn(shape, seed):
 # ------------------------------------------------------------------------------------------ cases
 def sam(p):
     """segment_anything's encoder at any size: FormerStereo's pos_embed rule, blocks, tapped outputs (no neck)."""
-    from segment_anything.modeling import ImageEncoderViT
-
-    enc = ImageEncoderViT(depth=p["depth"], embed_dim=p["embed_dim"], img_size=p["img_size"], mlp_ratio=p["mlp_ratio"],
-                          norm_layer=partial(torch.nn.LayerNorm, eps=1e-6), num_heads=p["num_heads"],
-                          patch_size=p["patch_size"], qkv_bias=True, use_rel_pos=True,
-                          global_attn_indexes=p["global_attn_indexes"], window_size=p["window_size"], out_chans=256).eval()
-    vfm_reference.randomize(enc, pos_std=0.5)
-    weights = {"image_encoder." + k: v for k, v in enc.state_dict().items()}
-    x = randn((1, 3, p["h"], p["w"]), 10)
-    taps, patch = p["taps"], p["patch_size"]
-
-    def forward(x):
-        gh, gw = x.shape[2] // patch, x.shape[3] // patch
-        pos = enc.pos_embed
-        if (gh, gw) != tuple(pos.shape[1:3]):
-            s = ((gh + 0.1) / pos.shape[1], (gw + 0.1) / pos.shape[2])
-            pos = F.interpolate(pos.float().permute(0, 3, 1, 2), scale_factor=s, mode="bicubic").permute(0, 2, 3, 1).to(pos.dtype)
-        t = enc.patch_embed(x) + pos
-        outs = []
-        for i, blk in enumerate(enc.blocks[: max(taps) + 1]):
-            t = blk(t)
-            if i in taps:
-                outs.append(t.permute(0, 3, 1, 2))
-        return outs
-
-    return enc, weights, {"input": x}, forward
+    enc, weights, forward = vfm_encoders.sam_encoder(p)
+    return enc, weights, {"input": randn((1, 3, p["h"], p["w"]), 10)}, forward
 
 
 def dinov2(p):
-    """transformers' Dinov2Model (the reference of smf-vfm's parity checks), all hidden states."""
-    import transformers
-    from transformers.models.dinov2 import modeling_dinov2
-
-    # DINOv2's own position rule (scale_factor = (g + 0.1) / 37), as smf-vfm implements it
-    modeling_dinov2.Dinov2Embeddings.interpolate_pos_encoding = vfm_reference.official_interpolate
-    cfg = transformers.Dinov2Config(hidden_size=p["embed_dim"], num_hidden_layers=p["depth"], num_attention_heads=p["num_heads"],
-                                    intermediate_size=int(p["embed_dim"] * p["mlp_ratio"]), image_size=p["img_size"],
-                                    patch_size=p["patch_size"], layer_norm_eps=1e-6, layerscale_value=1.0, hidden_act="gelu")
-    model = transformers.Dinov2Model(cfg).eval()
-    vfm_reference.randomize(model, pos_std=0.5)
-    weights = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
-    x = randn((1, 3, p["h"], p["w"]), 20)
-    gh, gw, taps = p["h"] // p["patch_size"], p["w"] // p["patch_size"], p["taps"]
-
-    def forward(x):
-        hs = model(pixel_values=x, output_hidden_states=True).hidden_states[1:]
-        return [hs[i][:, 1:].transpose(1, 2).reshape(1, -1, gh, gw) for i in taps]
-
-    return model, weights, {"input": x}, forward
+    """transformers' Dinov2Model (the reference of smf-vfm's parity checks), patch tokens at the taps."""
+    model, weights, forward = vfm_encoders.dinov2_encoder(p)
+    return model, weights, {"input": randn((1, 3, p["h"], p["w"]), 20)}, forward
 
 
 def features(p, seed):
@@ -176,6 +133,16 @@ def cfnet(p):
     return model, dict(model.state_dict()), inputs, lambda l, r: [model(l, r)[2]]
 
 
+def smformer(p):
+    """The whole SMFormer (scripts/smformer_ref.py: the real package's encoder, the FPN + MLA fusion,
+    CFNet's cascade head) in eval mode on a Motorcycle crop; its VFM weights go to `vfm.safetensors`
+    beside the stereo weights. Only `pred2_s4` is compared, as for CFNet."""
+    model = smformer_ref.build(p["config"])
+    save_file({k: v.contiguous() for k, v in model.vfm_weights().items()}, str(pathlib.Path(p["dir"]) / "vfm.safetensors"))
+    left, right = smformer_ref.pair(p["h"], p["w"])
+    return model, smformer_ref.stereo_weights(model), {"left": left, "right": right}, lambda l, r: [model(l, r)[2]]
+
+
 def onnx(p):
     """The network `smf export --format onnx` writes: the Rust side's traced module (`traced.pt` in
     the case folder, the shipped weights) converted by the same code, run by onnxruntime on the CPU
@@ -200,7 +167,7 @@ def onnx(p):
 
 
 CASES = {"sam": sam, "dinov2": dinov2, "gwc_volume": gwc_volume, "concat_volume": concat_volume,
-         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet, "onnx": onnx}
+         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet, "smformer": smformer, "onnx": onnx}
 
 
 # ----------------------------------------------------------------------------------------- worker
@@ -227,8 +194,11 @@ class Worker:
         model, weights, inputs, forward = CASES[msg["case"]](dict(msg["params"], dir=str(out)))
         save_file({k: v.contiguous() for k, v in weights.items()} or {"none": torch.zeros(1)}, str(out / "weights.safetensors"))
         save_file({k: v.contiguous() for k, v in inputs.items()}, str(out / "inputs.safetensors"))
-        dtype = torch.bfloat16 if msg.get("bf16") and self.device.type == "cuda" and msg["case"] in ("sam", "dinov2") else torch.float32
-        if model is not None:
+        bf16 = msg.get("bf16") and self.device.type == "cuda"
+        dtype = torch.bfloat16 if bf16 and msg["case"] in ("sam", "dinov2") else torch.float32
+        if isinstance(model, smformer_ref.SMFormerRef):
+            model.place(self.device, torch.bfloat16 if bf16 else torch.float32)  # the VFM in bf16, as ours
+        elif model is not None:
             model.to(self.device, dtype)
         args = [inputs[k].to(self.device, dtype if k == "input" else torch.float32) for k in inputs]
         if self.device.type == "cuda":

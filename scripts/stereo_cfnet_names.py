@@ -97,30 +97,50 @@ def head(cin, mid, cout):
     return nn.Sequential(conv_bn(cin, mid, 3, 1, 1), Mish(), nn.Conv2d(mid, cout, 1, 1, 0, bias=False))
 
 
-class Features(nn.Module):
-    def __init__(self, cc=12):
-        super().__init__()
-        self.firstconv = nn.Sequential(conv_bn(3, 32, 3, 2, 1), Mish(), conv_bn(32, 32, 3, 1, 1), Mish(),
-                                       conv_bn(32, 32, 3, 1, 1), Mish())
-        widths = [32, 64, 128, 192, 256, 512]
-        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
-            setattr(self, f"layer{i + 2}", nn.Sequential(Residual2d(a, b, 1 if i == 0 else 2)))
-        self.pyramid_pooling = PoolSum(512)
-        self.upconv6, self.iconv5 = up(512, 256), fuse(512, 256)
-        self.upconv5, self.iconv4 = up(256, 192), fuse(384, 192)
-        self.upconv4, self.iconv3 = up(192, 128), fuse(256, 128)
-        self.upconv3, self.iconv2 = up(128, 64), fuse(128, 64)
-        self.gw2, self.gw3, self.gw4 = head(64, 80, 80), head(128, 160, 160), head(192, 160, 160)
-        self.gw5, self.gw6 = head(256, 320, 320), head(512, 320, 320)
-        self.concat2, self.concat3 = head(64, 32, cc // 2), head(128, 128, cc)
-        self.concat4, self.concat5, self.concat6 = head(192, 128, cc), head(256, 128, cc), head(512, 128, cc)
+OFFICIAL_FEATURES = {"trunk_channels": [32, 64, 128, 192, 256, 512], "gwc_channels": [80, 160, 160, 320, 320],
+                     "concat_channels": 12, "concat_hidden": [32, 128, 128, 128, 128]}
 
-    def forward(self, x):
+
+class Trunk(nn.Module):
+    """`firstconv`, `layer2..layer6` and `pyramid_pooling` (the encoder), widths `t` (official 32 … 512)."""
+
+    def __init__(self, t):
+        super().__init__()
+        self.firstconv = nn.Sequential(conv_bn(3, t[0], 3, 2, 1), Mish(), conv_bn(t[0], t[0], 3, 1, 1), Mish(),
+                                       conv_bn(t[0], t[0], 3, 1, 1), Mish())
+        for i, (a, b) in enumerate(zip(t[:-1], t[1:])):
+            setattr(self, f"layer{i + 2}", nn.Sequential(Residual2d(a, b, 1 if i == 0 else 2)))
+        self.pyramid_pooling = PoolSum(t[5])
+
+    def encode(self, x):
+        """The five encoder levels 1/2 … 1/32 (the last pyramid-pooled)."""
         l2 = self.layer2(self.firstconv(x))
         l3 = self.layer3(l2)
         l4 = self.layer4(l3)
         l5 = self.layer5(l4)
-        l6 = self.pyramid_pooling(self.layer6(l5))
+        return [l2, l3, l4, l5, self.pyramid_pooling(self.layer6(l5))]
+
+
+class Features(Trunk):
+    """CFNet's `feature_extraction`: the trunk, the FPN decoder (`upconv6 … iconv2`) and the ten heads;
+    `widths` as in smf-stereo's `[features]` (`OFFICIAL_FEATURES` by default)."""
+
+    def __init__(self, widths=None):
+        w = dict(OFFICIAL_FEATURES, **(widths or {}))
+        t, gw, cc, ch = w["trunk_channels"], w["gwc_channels"], w["concat_channels"], w["concat_hidden"]
+        super().__init__(t)
+        self.upconv6, self.iconv5 = up(t[5], t[4]), fuse(2 * t[4], t[4])
+        self.upconv5, self.iconv4 = up(t[4], t[3]), fuse(2 * t[3], t[3])
+        self.upconv4, self.iconv3 = up(t[3], t[2]), fuse(2 * t[2], t[2])
+        self.upconv3, self.iconv2 = up(t[2], t[1]), fuse(2 * t[1], t[1])
+        for i in range(5):
+            setattr(self, f"gw{i + 2}", head(t[i + 1], gw[i], gw[i]))
+        for i in range(5):
+            setattr(self, f"concat{i + 2}", head(t[i + 1], ch[i], cc // 2 if i == 0 else cc))
+
+    def decode(self, levels):
+        """Encoder (or fused) levels → the pyramid `{"gw2": …, "concat2": …, …}`."""
+        l2, l3, l4, l5, l6 = levels
         d5 = self.iconv5(torch.cat((l5, self.upconv6(l6)), 1))
         d4 = self.iconv4(torch.cat((l4, self.upconv5(d5)), 1))
         d3 = self.iconv3(torch.cat((l3, self.upconv4(d4)), 1))
@@ -130,6 +150,9 @@ class Features(nn.Module):
             out[f"gw{s}"] = getattr(self, f"gw{s}")(t)
             out[f"concat{s}"] = getattr(self, f"concat{s}")(t)
         return out
+
+    def forward(self, x):
+        return self.decode(self.encode(x))
 
 
 def tconv_bn3(cin, cout):
@@ -227,26 +250,36 @@ def regress(p, values):
     return (p * values).sum(1, keepdim=True)
 
 
-class CFNetRef(nn.Module):
-    def __init__(self, maxdisp):
-        super().__init__()
-        self.maxdisp, self.g, cc = maxdisp, 40, 12
-        self.feature_extraction = Features(cc)
-        self.dres0, self.dres1 = pre(self.g + 2 * cc, 32), res(32)
-        self.dres0_5, self.dres1_5 = pre(self.g + 2 * cc, 64), res(64)
-        self.dres0_6, self.dres1_6 = pre(self.g + 2 * cc, 64), res(64)
-        self.combine1 = HourglassUp(32)
-        self.dres3 = Hourglass(32)
-        self.confidence0_s3, self.confidence1_s3 = pre(self.g + 2 * cc + 1, 32), res(32)
-        self.confidence2_s3, self.confidence3_s3 = Hourglass(32), Hourglass(32)
-        self.confidence0_s2, self.confidence1_s2 = pre(self.g // 2 + cc + 1, 16), res(16)
-        self.confidence2_s2, self.confidence3_s2 = Hourglass(16), Hourglass(16)
-        for n, c in (("s3", 32), ("s2", 16)):
-            for k in ("0", "1", "mid"):
-                setattr(self, f"confidence_classif{k}_{n}", classifier(c))
-        self.classif0, self.classif1, self.classif2 = classifier(32), classifier(32), classifier(32)
+OFFICIAL_COST = {"maxdisp": 256, "num_groups": 40, "channels": 32, "samples_s3": 14, "samples_s2": 10}
+
+
+class CascadeHead(nn.Module):
+    """CFNet's cost head at the module root (`dres0`, `combine1`, `confidence0_s3`, …, `gamma_s3`):
+    fused 1/8-1/32 volumes, `hourglassup`, the uncertainty cascade at 1/4 and 1/2, the classifiers.
+    `cost` as smf-stereo's `[cost]` (`OFFICIAL_COST` by default), `cc` the concat3 width."""
+
+    def build_head(self, cost, cc):
+        k = dict(OFFICIAL_COST, **(cost or {}))
+        self.maxdisp, self.g, c = k["maxdisp"], k["num_groups"], k["channels"]
+        self.samples_s3, self.samples_s2 = k["samples_s3"], k["samples_s2"]
+        self.dres0, self.dres1 = pre(self.g + 2 * cc, c), res(c)
+        self.dres0_5, self.dres1_5 = pre(self.g + 2 * cc, 2 * c), res(2 * c)
+        self.dres0_6, self.dres1_6 = pre(self.g + 2 * cc, 2 * c), res(2 * c)
+        self.combine1 = HourglassUp(c)
+        self.dres3 = Hourglass(c)
+        self.confidence0_s3, self.confidence1_s3 = pre(self.g + 2 * cc + 1, c), res(c)
+        self.confidence2_s3, self.confidence3_s3 = Hourglass(c), Hourglass(c)
+        self.confidence0_s2, self.confidence1_s2 = pre(self.g // 2 + cc + 1, c // 2), res(c // 2)
+        self.confidence2_s2, self.confidence3_s2 = Hourglass(c // 2), Hourglass(c // 2)
+        for n, w in (("s3", c), ("s2", c // 2)):
+            for key in ("0", "1", "mid"):
+                setattr(self, f"confidence_classif{key}_{n}", classifier(w))
+        self.classif0, self.classif1, self.classif2 = classifier(c), classifier(c), classifier(c)
         for n in ("gamma_s3", "beta_s3", "gamma_s2", "beta_s2"):
             setattr(self, n, nn.Parameter(torch.zeros(1)))
+
+    def init_convs(self):
+        """CFNet's init: every Conv2d / Conv3d weight from N(0, sqrt(2 / (k · out)))."""
         for m in self.modules():
             if isinstance(m, (nn.Conv2d, nn.Conv3d)):
                 n = math.prod(m.kernel_size) * m.out_channels
@@ -273,9 +306,9 @@ class CFNetRef(nn.Module):
         o2 = convs[3](o1)
         return c0, o1, o2
 
-    def forward(self, left, right):
-        H, W = left.shape[2:]
-        fl, fr = self.feature_extraction(left), self.feature_extraction(right)
+    def cascade(self, fl, fr, H, W):
+        """Both views' pyramids of an H x W pair → eval: (pred1_s2, pred1_s3_up, pred2_s4); training:
+        the nine maps."""
         vols = []
         for s, div in ((4, 8), (5, 16), (6, 32)):
             d = self.maxdisp // div
@@ -299,9 +332,10 @@ class CFNetRef(nn.Module):
             up2 = lambda t: F.interpolate(t * 2, size, mode="bilinear", align_corners=True)
             return up2(lo), up2(hi)
 
+        n3, n2 = self.samples_s3, self.samples_s2
         lo, hi = bounds(mu, sig, self.gamma_s3, self.beta_s3, (H // 4, W // 4))
-        lo, hi = self.search_range(lo, hi, 15, 2)
-        s3 = self.hypotheses(lo, hi, 14)
+        lo, hi = self.search_range(lo, hi, n3 + 1, 2)
+        s3 = self.hypotheses(lo, hi, n3)
         c0_s3, o1_s3, o2_s3 = self.stage(fl, fr, 3, s3, self.g, (self.confidence0_s3, self.confidence1_s3,
                                                                    self.confidence2_s3, self.confidence3_s3))
         p3 = F.softmax(self.confidence_classif1_s3(o2_s3).squeeze(1), 1)
@@ -309,8 +343,8 @@ class CFNetRef(nn.Module):
         m3 = mu3.detach()
         sig3 = regress(p3, (m3 - s3) ** 2).sqrt()
         lo, hi = bounds(m3, sig3, self.gamma_s2, self.beta_s2, (H // 2, W // 2))
-        lo, hi = self.search_range(lo, hi, 11, 1)
-        s2 = self.hypotheses(lo, hi, 10)
+        lo, hi = self.search_range(lo, hi, n2 + 1, 1)
+        s2 = self.hypotheses(lo, hi, n2)
         c0_s2, o1_s2, o2_s2 = self.stage(fl, fr, 2, s2, self.g // 2, (self.confidence0_s2, self.confidence1_s2,
                                                                         self.confidence2_s2, self.confidence3_s2))
         p2 = F.softmax(self.confidence_classif1_s2(o2_s2).squeeze(1), 1)
@@ -333,6 +367,20 @@ class CFNetRef(nn.Module):
                 cascade(self.confidence_classifmid_s3, o1_s3, s3, 4), pred1_s3_up,
                 cascade(self.confidence_classif0_s2, c0_s2, s2, 2),
                 cascade(self.confidence_classifmid_s2, o1_s2, s2, 2), pred1_s2]
+
+
+class CFNetRef(CascadeHead):
+    """The official CFNet: `feature_extraction` + the cost head, official widths (`maxdisp` aside)."""
+
+    def __init__(self, maxdisp):
+        super().__init__()
+        self.feature_extraction = Features()
+        self.build_head({"maxdisp": maxdisp}, OFFICIAL_FEATURES["concat_channels"])
+        self.init_convs()
+
+    def forward(self, left, right):
+        H, W = left.shape[2:]
+        return self.cascade(self.feature_extraction(left), self.feature_extraction(right), H, W)
 
 
 def randomise_bn_and_uncertainty(model, gen):

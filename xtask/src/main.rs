@@ -23,12 +23,13 @@ tasks:
            (`python`, then pytest python/tests); the README's test command
   python   build the `smformer` Python package (python/, pyo3 + maturin) and install it into .venv
   doctor   print the torch version, CUDA availability, device and thread counts
-  train    the main job: pre-train `tiny` on synthetic scenes, fine-tune it self-supervised on
-           Motorcycle, evaluate after each stage (args go to `smf train`, e.g. --config F --resume)
-  pretrain the long pre-training behind the shipped weights: stage 1 (configs/train/pretrain_dinov2_vit_s.toml,
-           ~2 h on 2 CPU cores) exported to runs/pretrain/stage1.safetensors, then stage 2 (…_stage2.toml,
-           ~1 h) exported to weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2 runs one; other
-           args go to `smf train`, e.g. --resume, --device cuda)
+  train    the main job: start from the shipped pre-trained `dinov2_vit_s` weights, adapt them
+           self-supervised to Motorcycle, evaluate before and after beside OpenCV SGBM
+           (args go to `smf train`, e.g. --config F --resume)
+  pretrain the long pre-training behind the shipped weights, three stages (configs/train/pretrain_dinov2_vit_s*.toml,
+           ~2 h, ~1.5 h and ~1.5 h on 2 CPU cores), each exported to runs/pretrain/stageN.safetensors and the next
+           stage's start; stage 3's export is weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2|3 runs one;
+           other args go to `smf train`, e.g. --resume, --device cuda)
   teacher  OpenCV SGBM maps for a training config's teacher labels and reference line
            (args: --config F; run by `train` before training)
   parity   compare the foundation-model encoders with their PyTorch references and the rectification with OpenCV [sam] [dinov2] [imgfocus] [names] [rectify]
@@ -206,27 +207,29 @@ fn train(extra: &[String]) -> Result<()> {
 /// The shipped pre-trained weights: `weights/` (see weights/README.md).
 const SHIPPED: &str = "weights/dinov2_vit_s_synthetic.safetensors";
 
-/// Stage 1's exported weights, stage 2's `init` (configs/train/pretrain_dinov2_vit_s_stage2.toml).
-const STAGE1: &str = "runs/pretrain/stage1.safetensors";
-
-/// The two pre-training stages behind the shipped weights: config, run folder, exported weights.
-const STAGES: [(&str, &str, &str); 2] = [
-    ("configs/train/pretrain_dinov2_vit_s.toml", "runs/pretrain", STAGE1),
-    ("configs/train/pretrain_dinov2_vit_s_stage2.toml", "runs/pretrain_stage2", SHIPPED),
+/// The three pre-training stages behind the shipped weights: config, run folder, exported weights.
+/// Each stage after the first starts from the previous one's export (its config's `init`).
+const STAGES: [(&str, &str, &str); 3] = [
+    ("configs/train/pretrain_dinov2_vit_s.toml", "runs/pretrain", "runs/pretrain/stage1.safetensors"),
+    ("configs/train/pretrain_dinov2_vit_s_stage2.toml", "runs/pretrain_stage2", "runs/pretrain/stage2.safetensors"),
+    ("configs/train/pretrain_dinov2_vit_s_stage3.toml", "runs/pretrain_stage3", SHIPPED),
 ];
 
-/// `cargo xtask pretrain [--stage 1|2] [smf train args]`: run the shipped weights' pre-training
-/// (stage 1 from scratch, then stage 2 from stage 1's weights) and export each stage's final
-/// checkpoint without the frozen backbone (which comes from the cached DINOv2-S), with a SHA-256
-/// beside it; stage 2's export is the shipped file.
+/// `cargo xtask pretrain [--stage 1|2|3] [smf train args]`: run the shipped weights' pre-training
+/// (stage 1 from scratch, then stages 2 and 3, each from the previous stage's weights) and export
+/// each stage's final checkpoint without the frozen backbone (which comes from the cached
+/// DINOv2-S), with a SHA-256 beside it; stage 3's export is the shipped file.
 fn pretrain(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
     let (stages, rest) = pretrain_stages(extra)?;
     for stage in stages {
         let (config, run_dir, out) = STAGES[stage - 1];
-        if stage == 2 && !root().join(STAGE1).is_file() {
-            bail!("stage 2 starts from stage 1's weights {STAGE1}, which are missing: run `cargo xtask pretrain --stage 1` first");
+        if stage > 1 {
+            let prev = STAGES[stage - 2].2;
+            if !root().join(prev).is_file() {
+                bail!("stage {stage} starts from stage {}'s weights {prev}, which are missing: run `cargo xtask pretrain --stage {}` first", stage - 1, stage - 1);
+            }
         }
         println!("pretrain: stage {stage} ({config})");
         run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--config"]).arg(root().join(config)).args(&rest))?;
@@ -235,18 +238,17 @@ fn pretrain(extra: &[String]) -> Result<()> {
     Ok(())
 }
 
-/// The stages `--stage N` selects (both when absent) and the arguments left for `smf train`.
+/// The stages `--stage N` selects (all when absent) and the arguments left for `smf train`.
 fn pretrain_stages(extra: &[String]) -> Result<(Vec<usize>, Vec<String>)> {
     let mut rest = Vec::new();
-    let mut stages = vec![1, 2];
+    let mut stages: Vec<usize> = (1..=STAGES.len()).collect();
     let mut it = extra.iter();
     while let Some(a) = it.next() {
         if a == "--stage" {
-            let v = it.next().context("--stage needs 1 or 2")?;
-            stages = match v.as_str() {
-                "1" => vec![1],
-                "2" => vec![2],
-                other => bail!("--stage {other:?}: the pre-training has stages 1 and 2"),
+            let v = it.next().context("--stage needs 1, 2 or 3")?;
+            stages = match v.parse::<usize>() {
+                Ok(n) if (1..=STAGES.len()).contains(&n) => vec![n],
+                _ => bail!("--stage {v:?}: the pre-training has stages 1, 2 and 3"),
             };
         } else {
             rest.push(a.clone());

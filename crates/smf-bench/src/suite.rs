@@ -7,9 +7,10 @@ use smf_vfm::SamConfig;
 
 /// The default list (issue #9): SAM ViT-B at 512×768, DINOv2-S at 518×518 (all 12 blocks, so both
 /// sides run the same depth), CFNet's volumes / cascade volume / hourglass at their KITTI-size
-/// (384×1248) shapes, the CFNet baseline on a 256×512 Motorcycle crop, and the full `sam_vit_b`
-/// SMFormer at 384×1248 (ours only). On CUDA the KITTI-size ViT-L encoder and `sam_vit_l` forward
-/// (the headline number) are added.
+/// (384×1248) shapes, the CFNet baseline on a 256×512 Motorcycle crop, and three whole SMFormer
+/// networks against the whole-network reference: `tiny` at 256×512, the main job's `dinov2_vit_s`
+/// at 512×768 (Motorcycle's evaluation size) and `sam_vit_b` at 384×1248 (KITTI). On CUDA the
+/// KITTI-size ViT-L encoder and `sam_vit_l` forward (the headline number) are added.
 pub fn default_cases(cuda: bool) -> Vec<Case> {
     let mut cases = vec![
         Case::Sam { cfg: SamConfig::vit_b(), h: 512, w: 768 },
@@ -19,6 +20,8 @@ pub fn default_cases(cuda: bool) -> Vec<Case> {
         Case::WarpedVolume { c: 160, cc: 12, h: 96, w: 312, k: 16, groups: 40, top: 47 },
         Case::Hourglass { c: 32, d: 16, h: 96, w: 312 },
         Case::Cfnet { h: 256, w: 512, maxdisp: 192 },
+        Case::SmFormer { preset: "tiny".into(), h: 256, w: 512 },
+        Case::SmFormer { preset: "dinov2_vit_s".into(), h: 512, w: 768 },
         Case::SmFormer { preset: "sam_vit_b".into(), h: 384, w: 1248 },
     ];
     if !cuda {
@@ -42,17 +45,16 @@ pub fn smoke_cases() -> Vec<Case> {
         Case::WarpedVolume { c: 8, cc: 4, h: 6, w: 20, k: 4, groups: 4, top: 9 },
         Case::Hourglass { c: 4, d: 8, h: 8, w: 12 },
         Case::Cfnet { h: 64, w: 128, maxdisp: 64 },
+        Case::SmFormer { preset: "tiny".into(), h: 64, w: 256 },
         Case::Onnx { h: 64, w: 128 },
     ]
 }
 
 /// What `smf-bench --smoke` runs (the device check's CPU dry run among others): the smoke cases
-/// plus a whole `tiny` SMFormer, so that every kind of case the device runs also runs here; not
-/// the onnxruntime case (CPU only, and the device's python has no onnxruntime).
+/// (every kind the device runs) but the onnxruntime case (CPU only, and the device's python has no
+/// onnxruntime).
 pub fn smoke_cli_cases() -> Vec<Case> {
-    let mut cases: Vec<Case> = smoke_cases().into_iter().filter(|c| !matches!(c, Case::Onnx { .. })).collect();
-    cases.push(Case::SmFormer { preset: "tiny".into(), h: 64, w: 128 });
-    cases
+    smoke_cases().into_iter().filter(|c| !matches!(c, Case::Onnx { .. })).collect()
 }
 
 /// Keep the cases whose name contains one of `patterns` (all of them when `patterns` is empty).

@@ -1,10 +1,11 @@
 //! The harness end to end on tiny shapes: the real PyTorch worker builds every reference kind
-//! (segment_anything, transformers, the CFNet re-creation), both sides run the same weights and
+//! (segment_anything, transformers, the CFNet re-creation, the whole SMFormer), both sides run the same weights and
 //! inputs, and each contract line parses with a ratio equal to smf_ms / torch_ms. The output check
 //! must find our results equal to the reference's — which is what makes the timings comparable.
 //! No timing is asserted.
 
 use smf_bench::suite::smoke_cases;
+use smf_bench::Case;
 use smf_bench::{run_case, BenchOptions, TorchWorker};
 
 fn field(line: &str, key: &str) -> f64 {
@@ -29,7 +30,9 @@ fn every_reference_kind_runs_side_by_side_on_the_same_weights() {
         assert_eq!(field(&text, "smf_ms"), format!("{:.1}", line.smf_ms).parse::<f64>().unwrap(), "{text}");
         assert!(field(&text, "peak_rss_mb") > 0.0 && field(&text, "torch_peak_rss_mb") > 0.0, "{text}");
         let err = line.max_rel_err.expect("every smoke case has a reference");
-        assert!(err <= 1e-4, "{}: our outputs differ from the reference's by {err}", case.name());
+        // the random tiny SMFormer amplifies float noise tenfold (smf-stereo's smformer_reference test)
+        let tol = if matches!(case, Case::SmFormer { .. }) { 1e-3 } else { 1e-4 };
+        assert!(err <= tol, "{}: our outputs differ from the reference's by {err}", case.name());
     }
 }
 

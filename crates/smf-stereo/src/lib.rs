@@ -38,6 +38,7 @@ pub mod layers;
 pub mod model;
 pub mod output;
 pub mod predictor;
+pub mod reference;
 pub mod regression;
 pub mod sampler;
 pub mod strips;

@@ -5,15 +5,12 @@
 
 use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
 use smf_core::reference::run_script;
-use smf_stereo::{SmFormer, StereoConfig, TRAINING_OUTPUT_NAMES};
+use smf_stereo::{SmFormer, StereoConfig};
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
-fn max_rel_err(got: &Tensor, want: &Tensor) -> (f64, f64) {
-    assert_eq!(got.size(), want.size());
-    let abs = (got - want).abs().max().double_value(&[]);
-    (abs, abs / want.abs().max().double_value(&[]).max(1e-12))
-}
+mod common;
+use common::{check_outputs, max_rel_err};
 
 /// The official layout's state dict and reference outputs, made by PyTorch at `threads` intra-op
 /// threads, in `dir`.
@@ -21,54 +18,6 @@ fn reference(dir: &std::path::Path, threads: i32) -> Checkpoint {
     let out = dir.to_str().unwrap();
     run_script("stereo_cfnet_names.py", &[out, "--height", "128", "--width", "256", "--maxdisp", "256", "--threads", &threads.to_string()]).unwrap();
     Checkpoint::open(dir.join("cfnet_io.pth")).unwrap()
-}
-
-/// The maps computed before any integer disparity hypothesis is drawn (the fused 1/8 stage).
-const CONTINUOUS: [&str; 3] = ["pred0_4", "pred1_4", "pred2_s4"];
-
-/// Eval- and training-mode outputs against PyTorch's, both sides at `threads` intra-op threads.
-/// On this 2-core machine at its default of 2 they agree to float precision everywhere. At other
-/// counts the summation order of some kernels changes on both sides differently, and this chaotic
-/// random-weight network's cascade can then move an integer hypothesis: the continuous maps must
-/// still agree to 1e-4, the eval-mode cascade may move at most 2 % of its pixels (the official
-/// CFNet moves 1.7 % of its own between 1 and 2 threads), and in training mode, where BatchNorm's
-/// batch statistics spread a moved hypothesis over the whole map, the first cascade map may move
-/// at most 10 % of its pixels and every later map stays within 10 % of its range.
-fn check_outputs(model: &SmFormer, io: &Checkpoint, threads: i32) {
-    let (l, r) = (io.get("left").unwrap(), io.get("right").unwrap());
-    let eval = tch::no_grad(|| model.forward_t(l, r, false)).unwrap();
-    assert!(eval.training.is_none());
-    for (name, got) in [("pred1_s2", &eval.disparity), ("pred1_s3_up", &eval.pred1_s3_up), ("pred2_s4", &eval.pred2_s4)] {
-        let want = io.get(&format!("eval.{name}")).unwrap();
-        let ((abs, rel), share) = (max_rel_err(got, want), moved(got, want));
-        println!("parity cfnet_eval_{name} threads={threads} max_abs_err={abs:.3e} max_rel_err={rel:.3e} moved={share:.4}");
-        if CONTINUOUS.contains(&name) {
-            assert!(rel <= 1e-4, "{name} at {threads} thread(s): max abs {abs}, rel {rel}");
-        } else {
-            assert!(share <= 0.02, "{name} at {threads} thread(s): {share} of the pixels moved");
-        }
-    }
-    let train = tch::no_grad(|| model.forward_t(l, r, true)).unwrap();
-    let maps = train.training_maps().expect("nine training maps");
-    assert_eq!(maps.len(), 9);
-    for (i, (name, got)) in TRAINING_OUTPUT_NAMES.iter().zip(maps).enumerate() {
-        let want = io.get(&format!("train.{i}")).unwrap();
-        let ((abs, rel), share) = (max_rel_err(got, want), moved(got, want));
-        println!("parity cfnet_train_{name} threads={threads} max_abs_err={abs:.3e} max_rel_err={rel:.3e} moved={share:.4}");
-        if CONTINUOUS.contains(name) {
-            assert!(rel <= 1e-4, "{name} at {threads} thread(s): max abs {abs}, rel {rel}");
-        } else if *name == "pred0_s3" {
-            assert!(share <= 0.10, "{name} at {threads} thread(s): {share} of the pixels moved");
-        } else {
-            assert!(rel <= 0.10, "{name} at {threads} thread(s): max abs {abs}, rel {rel}");
-        }
-    }
-}
-
-/// The share of pixels more than 1e-4 of the reference's largest magnitude away from it.
-fn moved(got: &Tensor, want: &Tensor) -> f64 {
-    let tol = 1e-4 * want.abs().max().double_value(&[]);
-    (got - want).abs().gt(tol).to_kind(tch::Kind::Float).mean(tch::Kind::Float).double_value(&[])
 }
 
 #[test]
@@ -90,7 +39,7 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     assert!(report.is_clean());
     assert_eq!(report.loaded, vs.variables().len());
     assert_eq!(report.loaded, 739 - dropped.len(), "every official tensor but num_batches_tracked has a variable");
-    check_outputs(&model, &io, default_threads);
+    check_outputs(&model, &io, "cfnet", default_threads, 1e-4);
 
     // the same at 1 and at 4 threads (a workstation's count differs from this machine's)
     for threads in [1, 4] {
@@ -98,7 +47,7 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
         let io = reference(&sub, threads);
         tch::set_num_threads(threads);
         ck.load_into(&vs, LoadMode::Strict).unwrap(); // the training-mode pass moved BatchNorm's running statistics
-        check_outputs(&model, &io, threads);
+        check_outputs(&model, &io, "cfnet", threads, 1e-4);
     }
     tch::set_num_threads(default_threads);
 

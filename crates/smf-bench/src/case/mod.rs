@@ -35,7 +35,8 @@ pub enum Case {
     Hourglass { c: i64, d: i64, h: i64, w: i64 },
     /// The whole CFNet baseline (eval, three disparities) on a Motorcycle crop.
     Cfnet { h: i64, w: i64, maxdisp: i64 },
-    /// A full SMFormer forward of a stereo preset (no PyTorch reference exists).
+    /// A full SMFormer forward of a stereo preset (eval, first-stage disparity compared) on a
+    /// Motorcycle crop against the whole-network reference.
     SmFormer { preset: String, h: i64, w: i64 },
     /// The shipped `dinov2_vit_s` network on a Motorcycle crop: our `Predictor` against its
     /// `smf export --format onnx` graph under onnxruntime (CPU).
@@ -63,19 +64,22 @@ impl Case {
         match self {
             Case::Sam { cfg, h, w } => Some(("sam", vfm::params(cfg, *h, *w))),
             Case::Dinov2 { cfg, h, w } => Some(("dinov2", vfm::params(cfg, *h, *w))),
-            Case::SmFormer { .. } => None,
+            Case::SmFormer { preset, h, w } => {
+                let cfg = smf_stereo::StereoConfig::preset(preset).ok()?;
+                let config = smf_stereo::reference::config_value(&cfg).ok()?;
+                Some(("smformer", serde_json::json!({"config": config, "h": h, "w": w})))
+            }
             Case::Cfnet { h, w, maxdisp } => Some(("cfnet", serde_json::json!({"h": h, "w": w, "maxdisp": maxdisp}))),
             Case::Onnx { h, w } => Some(("onnx", serde_json::json!({"h": h, "w": w}))),
             other => cost::reference(other),
         }
     }
 
-    /// At most this many timed runs for the whole-network cases (a full SMFormer forward takes about
-    /// a minute on 2 shared cores, CFNet at 256×512 about 20 s).
+    /// At most this many timed runs for the whole-network cases (the `sam_vit_b` SMFormer at KITTI
+    /// size takes about 25 s a side on 2 cores, CFNet at 256×512 about 10 s).
     pub fn max_runs(&self) -> Option<usize> {
         match self {
-            Case::SmFormer { .. } | Case::Cfnet { .. } => Some(3),
-            Case::Onnx { .. } => Some(5),
+            Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } => Some(5),
             _ => None,
         }
     }
@@ -94,7 +98,7 @@ impl Case {
             Case::Sam { cfg, .. } => vfm::sam(cfg, dir, opts),
             Case::Dinov2 { cfg, .. } => vfm::dinov2(cfg, dir, opts),
             Case::Cfnet { maxdisp, .. } => network::cfnet(*maxdisp, dir, opts),
-            Case::SmFormer { preset, h, w } => network::smformer(preset, *h, *w, opts),
+            Case::SmFormer { preset, .. } => network::smformer(preset, dir, opts),
             Case::Onnx { .. } => network::onnx(dir, opts),
             other => cost::build(other, dir, opts),
         }

@@ -1,6 +1,6 @@
-//! Whole-network cases: the CFNet baseline against the official-CFNet re-creation, and SMFormer
-//! presets on our side only (no PyTorch SMFormer exists), and the shipped network against its ONNX
-//! export under onnxruntime.
+//! Whole-network cases: the CFNet baseline against the official-CFNet re-creation, SMFormer presets
+//! against the whole-network reference (scripts/smformer_ref.py), and the shipped network against
+//! its ONNX export under onnxruntime.
 
 use super::{read_tensors, take, Forward};
 use crate::options::BenchOptions;
@@ -10,7 +10,7 @@ use smf_stereo::{Predictor, SmFormer, StereoConfig};
 use smf_vfm::config::Precision;
 use std::path::Path;
 use tch::nn::VarStore;
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 /// The whole forward; returns the first-stage disparity `pred2_s4` (the one compared, see the worker).
 fn forward(model: SmFormer, vs: VarStore, left: Tensor, right: Tensor) -> Forward {
@@ -35,16 +35,19 @@ pub(super) fn cfnet(maxdisp: i64, dir: &Path, opts: &BenchOptions) -> Result<For
     Ok(forward(model, vs, l, r))
 }
 
-/// A stereo preset with random weights on a random normalised pair; the backbone in bf16 / TF32 when asked.
-pub(super) fn smformer(preset: &str, h: i64, w: i64, opts: &BenchOptions) -> Result<Forward> {
+/// A stereo preset with the worker's weights (scripts/smformer_ref.py: `weights.safetensors` under
+/// our names, `vfm.safetensors` under the encoder's official ones) on its Motorcycle crop; the
+/// backbone in bf16 / TF32 when asked.
+pub(super) fn smformer(preset: &str, dir: &Path, opts: &BenchOptions) -> Result<Forward> {
     let cfg = StereoConfig::preset(preset)?;
     let vs = VarStore::new(opts.device);
-    let model = SmFormer::build_with(&vs, &cfg, |vfm| {
+    let model = smf_stereo::reference::load(&vs, &cfg, &dir.join("weights.safetensors"), &dir.join(smf_stereo::reference::VFM_FILE), |vfm| {
         vfm.runtime.tf32 = opts.tf32;
         vfm.runtime.precision = if opts.bf16 { Precision::Bf16 } else { Precision::F32 };
     })?;
-    let image = || smf_core::imagenet_normalize(&Tensor::rand([1, 3, h, w], (Kind::Float, opts.device)));
-    Ok(forward(model, vs, image(), image()))
+    let mut inputs = read_tensors(dir, "inputs")?;
+    let (l, r) = (take(&mut inputs, "left", "inputs", opts.device)?, take(&mut inputs, "right", "inputs", opts.device)?);
+    Ok(forward(model, vs, l, r))
 }
 
 /// The shipped weights' predictor on the CPU (onnxruntime's side runs there too).
