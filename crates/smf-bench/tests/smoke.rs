@@ -43,3 +43,20 @@ fn a_reference_error_names_the_case_and_the_worker_survives_a_bad_request() {
     assert!(err.contains("bogus") && err.contains("nope"), "{err}");
     assert!(worker.run("no case yet").is_err());
 }
+
+#[test]
+fn the_profile_names_every_stage_of_a_whole_smformer_and_its_shares_add_up() {
+    let opts = BenchOptions { n: 2, warmup: 1, threads: 1, ..Default::default() };
+    let mut worker = TorchWorker::start().expect("worker");
+    let root = tempfile::tempdir().unwrap();
+    let case = Case::SmFormer { preset: "tiny".into(), h: 64, w: 256 };
+    let lines = smf_bench::profile_case(&case, &mut worker, root.path(), &opts).unwrap();
+    println!("{}", lines.join("\n"));
+    assert!(lines[0].starts_with("profile smformer_tiny_64x256 total_ms=") && lines[0].ends_with("n=2"), "{}", lines[0]);
+    for stage in ["encoder (VFM)", "features.mla", "features.cnn_encoder", "head.volume_1/8", "head.volume_1/4 (warped)", "head.hourglasses_1/2", "head.regression_1/2"] {
+        assert!(lines.iter().any(|l| l.contains(&format!("stage={stage:?} "))), "{stage} missing");
+    }
+    let shares: f64 = lines[1..].iter().map(|l| l.rsplit("share=").next().unwrap().trim_end_matches('%').parse::<f64>().unwrap()).sum();
+    // the stages do not nest in a forward: their shares add up to the forward, less unmarked glue
+    assert!((50.0..=100.5).contains(&shares), "{shares}");
+}

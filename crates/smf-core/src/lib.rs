@@ -11,6 +11,7 @@ pub mod error;
 pub mod fs;
 pub mod normalize;
 pub mod panic;
+pub mod profile;
 pub mod pad;
 pub mod reference;
 pub mod runtime;

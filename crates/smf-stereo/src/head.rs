@@ -12,6 +12,7 @@ use crate::output::StereoOutput;
 use crate::regression::{disparity_values, regress, soft_argmax, variance};
 use crate::sampler::{sample_stage, Uncertainty};
 use crate::volume::{concat_volume, gwc_volume, warped_volume};
+use smf_core::profile::span;
 use smf_core::{Error, Result};
 use tch::nn;
 use tch::{Kind, Tensor};
@@ -162,32 +163,61 @@ impl CostHead {
         self.check(fl, fr, size)?;
         let [h, w] = size;
         let residual = |pre: &DoubleConv3d, res: &DoubleConv3d, v: Tensor| {
+            let _s = span("head.aggregation_1/8-1/32");
             let c = v.apply_t(pre, train);
             c.apply_t(res, train) + c
         };
-        let cost0_4 = residual(&self.dres0, &self.dres1, self.fused_volume(fl, fr, 2)?);
-        let cost0_5 = residual(&self.dres0_5, &self.dres1_5, self.fused_volume(fl, fr, 3)?);
-        let cost0_6 = residual(&self.dres0_6, &self.dres1_6, self.fused_volume(fl, fr, 4)?);
-        let out1_4 = self.combine1.forward_t(&cost0_4, &cost0_5, &cost0_6, train);
-        let out2_4 = out1_4.apply_t(&self.dres3, train);
+        let volume = |i: usize, name: &'static str| {
+            let _s = span(name);
+            self.fused_volume(fl, fr, i)
+        };
+        let cost0_4 = residual(&self.dres0, &self.dres1, volume(2, "head.volume_1/8")?);
+        let cost0_5 = residual(&self.dres0_5, &self.dres1_5, volume(3, "head.volume_1/16")?);
+        let cost0_6 = residual(&self.dres0_6, &self.dres1_6, volume(4, "head.volume_1/32")?);
+        let (out1_4, out2_4) = {
+            let _s = span("head.aggregation_1/8-1/32");
+            let out1_4 = self.combine1.forward_t(&cost0_4, &cost0_5, &cost0_6, train);
+            let out2_4 = out1_4.apply_t(&self.dres3, train);
+            (out1_4, out2_4)
+        };
 
+        let s_reg = span("head.regression_1/8");
         let p4 = out2_4.apply_t(&self.classif2, train).softmax(1, Kind::Float);
         let values = disparity_values(self.cfg.maxdisp / 8, &p4);
         let pred2_s4 = regress(&p4, &values);
         let mean4 = pred2_s4.detach();
+        drop(s_reg);
         let u3 = Uncertainty { gamma: &self.gamma_s3, beta: &self.beta_s3 };
         let samples_s3 = sample_stage(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2);
-        let vol3 = warped_volume((&fl.gwc[1], &fr.gwc[1]), (&fl.concat[1], &fr.concat[1]), &samples_s3, self.cfg.num_groups)?;
-        let s3 = self.s3.forward_t(&self.layout(vol3), train);
-        let (pred1_s3, p3) = regress_at(&s3.out2.apply_t(&self.s3.classif1, train), &samples_s3);
+        let vol3 = {
+            let _s = span("head.volume_1/4 (warped)");
+            warped_volume((&fl.gwc[1], &fr.gwc[1]), (&fl.concat[1], &fr.concat[1]), &samples_s3, self.cfg.num_groups)?
+        };
+        let s3 = {
+            let _s = span("head.hourglasses_1/4");
+            self.s3.forward_t(&self.layout(vol3), train)
+        };
+        let (pred1_s3, p3) = {
+            let _s = span("head.regression_1/4");
+            regress_at(&s3.out2.apply_t(&self.s3.classif1, train), &samples_s3)
+        };
 
         let mean3 = pred1_s3.detach();
         let u2 = Uncertainty { gamma: &self.gamma_s2, beta: &self.beta_s2 };
         let samples_s2 = sample_stage(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
-        let vol2 = warped_volume((&fl.gwc[0], &fr.gwc[0]), (&fl.concat[0], &fr.concat[0]), &samples_s2, self.cfg.num_groups / 2)?;
-        let s2 = self.s2.forward_t(&self.layout(vol2), train);
+        let vol2 = {
+            let _s = span("head.volume_1/2 (warped)");
+            warped_volume((&fl.gwc[0], &fr.gwc[0]), (&fl.concat[0], &fr.concat[0]), &samples_s2, self.cfg.num_groups / 2)?
+        };
+        let s2 = {
+            let _s = span("head.hourglasses_1/2");
+            self.s2.forward_t(&self.layout(vol2), train)
+        };
+        let s_reg = span("head.regression_1/2");
         let (pred1_s2, p2) = regress_at(&s2.out2.apply_t(&self.s2.classif1, train), &samples_s2);
         let spread_s2 = spread(&p2, &samples_s2, &pred1_s2.detach());
+        drop(s_reg);
+        let _s = span("head.outputs (upsampling)");
 
         let full = |t: &Tensor, k: f64| (t * k).upsample_bilinear2d(size, true, None, None).squeeze_dim(1);
         let training = train.then(|| {

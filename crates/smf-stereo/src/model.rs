@@ -147,7 +147,10 @@ impl SmFormer {
     /// once on both views stacked.
     pub fn forward_t(&self, left: &Tensor, right: &Tensor, train: bool) -> Result<StereoOutput> {
         Self::check_pair(left, right)?;
-        let vfm = self.backbone_pair(left, right)?;
+        let vfm = {
+            let _s = smf_core::profile::span("encoder (VFM)");
+            self.backbone_pair(left, right)?
+        };
         let (vl, vr) = match &vfm {
             Some((l, r)) => (Some(l.as_slice()), Some(r.as_slice())),
             None => (None, None),

@@ -84,14 +84,37 @@ fn valid_mask(depth: i64, w: i64, kind: Kind, device: tch::Device) -> Result<Ten
     Ok(x.f_ge_tensor(&d)?.f_to_kind(kind)?)
 }
 
-/// `build_gwc_volume`: `[B, C, H, W]` pair → `[B, G, D, H, W]`; columns x < d stay 0. Computed in
-/// a few whole-volume ops (the left-padded right view unfolded over the disparities) instead of D
-/// rounds of small ones; the same products and group means as CFNet's per-plane loop.
+/// `build_gwc_volume`: `[B, C, H, W]` pair → `[B, G, D, H, W]`; columns x < d stay 0.
+///
+/// Without autograd, one plane per disparity as in CFNet's loop, but each product lands in one
+/// reused scratch buffer and each group mean is written straight into the volume (no temporaries,
+/// no copies: the loop's memory stays in cache). Under autograd (or [`functional`]) a few
+/// whole-volume ops instead (the left-padded right view unfolded over the disparities); the same
+/// products and group means either way.
 pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Tensor> {
     check_groups(left, right, groups)?;
-    let prod = left.unsqueeze(3).f_mul(&right_windows(right, depth)?)?;
-    let mean = grouped(&prod, groups)?.f_mean_dim(2, false, Kind::Float)?; // [B, G, H, D, W]
-    Ok(mean.f_flip([3])?.permute([0, 1, 3, 2, 4]))
+    if tracked(&[left, right]) || left.dim() != 4 {
+        let prod = left.unsqueeze(3).f_mul(&right_windows(right, depth)?)?;
+        let mean = grouped(&prod, groups)?.f_mean_dim(2, false, Kind::Float)?; // [B, G, H, D, W]
+        return Ok(mean.f_flip([3])?.permute([0, 1, 3, 2, 4]));
+    }
+    let s = left.size();
+    let ([b, c, h, w], opts) = ([s[0], s[1], s[2], s[3]], (left.kind(), left.device()));
+    let vol = Tensor::f_empty([b, groups, depth, h, w], opts)?;
+    let scratch = Tensor::f_empty([b, c, h, w], opts)?;
+    for d in 0..depth {
+        let plane = vol.select(2, d);
+        let n = (w - d).max(0);
+        if n < w {
+            let _ = plane.narrow(3, 0, w - n).f_zero_()?;
+        }
+        if n == 0 {
+            continue;
+        }
+        let prod = left.narrow(3, d, n).f_mul_out(&scratch.narrow(3, 0, n), &right.narrow(3, 0, n))?;
+        let _ = grouped(&prod, groups)?.f_mean_out(&plane.narrow(3, d, n), [2i64].as_slice(), false, Kind::Float)?;
+    }
+    Ok(vol)
 }
 
 /// `build_concat_volume`: `[B, C, H, W]` pair → `[B, 2C, D, H, W]`; columns x < d stay 0.
@@ -206,6 +229,24 @@ mod tests {
         assert_eq!(at(&cat, &[0, 8 + 5, 2, 1, 6]), at(&r, &[0, 5, 1, 4]));
         assert_eq!(at(&cat, &[0, 5, 2, 1, 6]), at(&l, &[0, 5, 1, 6]));
         assert_eq!(at(&cat, &[0, 5, 2, 1, 1]), 0.0);
+    }
+
+    #[test]
+    fn the_gwc_loop_equals_the_whole_volume_ops_of_autograd() {
+        tch::manual_seed(2);
+        let opts = (Kind::Float, Device::Cpu);
+        let (l, r) = (Tensor::randn([2, 8, 3, 10], opts), Tensor::randn([2, 8, 3, 10], opts));
+        // depth beyond the width: the last planes are all zero
+        for depth in [1, 4, 12] {
+            let fast = gwc_volume(&l, &r, depth, 4).unwrap();
+            let graph = gwc_volume(&l.detach().set_requires_grad(true), &r, depth, 4).unwrap();
+            assert_eq!(fast.size(), [2, 4, depth, 3, 10]);
+            assert!(fast.allclose(&graph.detach(), 1e-6, 1e-6, false), "depth {depth}");
+            if depth > 1 {
+                let unmatched = fast.narrow(2, depth - 1, 1).narrow(4, 0, (depth - 1).min(10));
+                assert_eq!(unmatched.abs().max().double_value(&[]), 0.0, "depth {depth}");
+            }
+        }
     }
 
     #[test]

@@ -3,7 +3,8 @@
 
 use clap::Parser;
 use smf_bench::suite::{default_cases, select, smoke_cli_cases};
-use smf_bench::{run_case, BenchOptions, TorchWorker};
+use smf_bench::Case;
+use smf_bench::{profile_case, run_case, BenchOptions, TorchWorker};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -17,7 +18,7 @@ struct Args {
     /// Intra-op threads on both sides (default: all cores).
     #[arg(long)]
     threads: Option<i32>,
-    /// Timed runs per side (median reported; the whole-network cases take at most 3).
+    /// Timed runs per side (median reported; the whole-network cases take at most 5).
     #[arg(long, default_value_t = 5)]
     n: usize,
     /// Untimed warm-up runs per side.
@@ -44,6 +45,10 @@ struct Args {
     /// Print the case names and exit.
     #[arg(long)]
     list: bool,
+    /// Instead of the side-by-side lines, where our side's time goes: per-stage `profile …` lines
+    /// for the whole-network cases (CFNet, SMFormer) of the selection.
+    #[arg(long)]
+    profile: bool,
 }
 
 fn machine() -> String {
@@ -89,7 +94,10 @@ fn main() -> ExitCode {
         eprintln!("smf-bench: {e}");
         return ExitCode::FAILURE;
     }
-    let cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda()) }, &args.only);
+    let mut cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda()) }, &args.only);
+    if args.profile {
+        cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. }));
+    }
     if args.list || cases.is_empty() {
         cases.iter().for_each(|c| println!("{}", c.name()));
         return if cases.is_empty() { ExitCode::FAILURE } else { ExitCode::SUCCESS };
@@ -114,8 +122,9 @@ fn main() -> ExitCode {
     let mut failed = false;
     for case in &cases {
         let dir = work_dir.join(case.name());
-        match run_case(case, &mut worker, &dir, &opts) {
-            Ok(line) => println!("{line}"),
+        let result = if args.profile { profile_case(case, &mut worker, &dir, &opts) } else { run_case(case, &mut worker, &dir, &opts).map(|l| vec![l.to_string()]) };
+        match result {
+            Ok(lines) => lines.iter().for_each(|l| println!("{l}")),
             Err(e) => {
                 failed = true;
                 println!("bench {} error={:?}", case.name(), e.to_string());

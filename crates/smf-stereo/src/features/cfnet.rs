@@ -24,6 +24,7 @@ impl CfnetFeatures {
 
     /// One view `[B, 3, H, W]` (ImageNet-normalised, H and W multiples of 32) → its pyramid.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> FeaturePyramid {
+        let _s = smf_core::profile::span("features.cnn");
         let enc = self.trunk.forward_t(x, train);
         self.heads.forward_t(&self.decoder.forward_t(&enc, train), train)
     }

@@ -14,6 +14,7 @@ use super::trunk::{Levels, Trunk};
 use super::{head_widths, FeaturePyramid};
 use crate::config::{FeatureConfig, MlaConfig};
 use crate::layers::{ConvBnMish, ConvSpec};
+use smf_core::profile::span;
 use smf_core::{Error, Result};
 use tch::nn;
 use tch::Tensor;
@@ -73,8 +74,15 @@ impl FusionFeatures {
         if vfm_left[0].size() != vfm_right[0].size() {
             return Err(Error::shape("vfm features (right)", format!("{:?} like the left view", vfm_left[0].size()), vfm_right[0].size()));
         }
-        let enc = self.trunk.forward_t(&Tensor::cat(&[left, right], 0), train);
-        let mla = self.mla.forward(vfm_left, vfm_right);
+        let enc = {
+            let _s = span("features.cnn_encoder");
+            self.trunk.forward_t(&Tensor::cat(&[left, right], 0), train)
+        };
+        let mla = {
+            let _s = span("features.mla");
+            self.mla.forward(vfm_left, vfm_right)
+        };
+        let _s = span("features.fuse_decoder_heads");
         let mut fused: Vec<Tensor> = vec![enc[0].shallow_clone()];
         for (i, fuse) in self.fuse.iter().enumerate() {
             let e = &enc[i + 1];

@@ -1,0 +1,44 @@
+//! `smf-bench --profile`: where our side's time goes, per stage of the network (encoder, MLA, FPN,
+//! each cost volume, each group of hourglasses, regression, output upsampling), from the spans the
+//! network marks (`smf_core::profile`). The case is set up exactly as for its `bench` line (the
+//! worker's weights and inputs); after the warm-up runs, `n` profiled runs give per-stage means.
+//! One line per stage: `profile <case> stage="<name>" ms=<mean per run> share=<% of the forward>`.
+
+use crate::case::Case;
+use crate::options::BenchOptions;
+use crate::worker::TorchWorker;
+use smf_core::device::synchronize;
+use smf_core::profile;
+use smf_core::Result;
+use std::path::Path;
+use std::time::Instant;
+
+/// The profile lines of `case` (its header line first).
+pub fn profile_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<Vec<String>> {
+    opts.validate()?;
+    tch::set_num_threads(opts.threads);
+    let name = case.name();
+    case.prepare(dir, opts)?;
+    if let Some((kind, params)) = &case.reference() {
+        worker.setup(kind, params, dir, opts)?;
+    }
+    let mut ours = case.build(dir, opts)?;
+    for _ in 0..opts.warmup {
+        ours()?;
+    }
+    let n = case.max_runs().map_or(opts.n, |m| opts.n.min(m));
+    profile::enable(true, Some(opts.device));
+    let t = Instant::now();
+    let run = (0..n).try_for_each(|_| ours().map(drop));
+    synchronize(opts.device);
+    let total_ms = 1e3 * t.elapsed().as_secs_f64() / n as f64;
+    let stages = profile::take();
+    profile::enable(false, None);
+    run?;
+    let mut lines = vec![format!("profile {name} total_ms={total_ms:.1} n={n}")];
+    for s in &stages {
+        let ms = 1e3 * s.total.as_secs_f64() / n as f64;
+        lines.push(format!("profile {name} stage={:?} ms={ms:.1} share={:.1}%", s.name, 100.0 * ms / total_ms));
+    }
+    Ok(lines)
+}
