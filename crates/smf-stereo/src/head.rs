@@ -160,6 +160,14 @@ impl CostHead {
 
     /// Left and right pyramids of an `H × W` pair (H, W multiples of 32) → disparities at `H × W`.
     pub fn forward_t(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool) -> Result<StereoOutput> {
+        self.forward_maps(fl, fr, size, train, train)
+    }
+
+    /// [`CostHead::forward_t`] choosing apart whether BatchNorm runs in training mode (`train`) and
+    /// whether the nine training maps are made (`maps`): a training step's passes that only need
+    /// the final disparity (the augmented branch, the right view) skip the two full-range soft-argmax
+    /// maps and the cascade's extra classifiers.
+    pub fn forward_maps(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool, maps: bool) -> Result<StereoOutput> {
         self.check(fl, fr, size)?;
         let [h, w] = size;
         let residual = |pre: &DoubleConv3d, res: &DoubleConv3d, v: Tensor| {
@@ -220,7 +228,7 @@ impl CostHead {
         let _s = span("head.outputs (upsampling)");
 
         let full = |t: &Tensor, k: f64| (t * k).upsample_bilinear2d(size, true, None, None).squeeze_dim(1);
-        let training = train.then(|| {
+        let training = maps.then(|| {
             let full_range = |cost: &Tensor| {
                 let up = cost.unsqueeze(1).upsample_trilinear3d([self.cfg.maxdisp, h, w], true, None, None, None).squeeze_dim(1);
                 soft_argmax(&up).squeeze_dim(1)

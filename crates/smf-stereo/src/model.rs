@@ -146,6 +146,12 @@ impl SmFormer {
     /// The full network on a normalised pair `[B, 3, H, W]` (H, W multiples of 32). The backbone runs
     /// once on both views stacked.
     pub fn forward_t(&self, left: &Tensor, right: &Tensor, train: bool) -> Result<StereoOutput> {
+        self.forward_maps(left, right, train, train)
+    }
+
+    /// [`SmFormer::forward_t`] with BatchNorm's mode (`train`) and the nine training maps (`maps`)
+    /// chosen apart (see [`CostHead::forward_maps`]).
+    pub fn forward_maps(&self, left: &Tensor, right: &Tensor, train: bool, maps: bool) -> Result<StereoOutput> {
         Self::check_pair(left, right)?;
         let vfm = {
             let _s = smf_core::profile::span("encoder (VFM)");
@@ -157,7 +163,7 @@ impl SmFormer {
         };
         let (fl, fr) = self.features(left, right, vl, vr, train)?;
         let s = left.size();
-        self.head.forward_t(&fl, &fr, [s[2], s[3]], train)
+        self.head.forward_maps(&fl, &fr, [s[2], s[3]], train, maps)
     }
 
     /// The backbone's maps for both views, computed in one pass on `cat([left, right])` and split

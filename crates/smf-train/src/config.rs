@@ -395,10 +395,10 @@ mod tests {
             if name == "default" {
                 continue;
             }
-            if name.ends_with("_stage2") {
+            if let Some(stage) = name.strip_suffix("_stage2").map(|_| 2).or_else(|| name.strip_suffix("_stage3").map(|_| 3)) {
                 // a later pre-training stage starts from the previous stage's export, never the shipped file
                 let init = cfg.init.as_deref().unwrap_or_else(|| panic!("{name}: no init"));
-                assert!(init.ends_with("runs/pretrain/stage1.safetensors"), "{name}: {init:?}");
+                assert!(init.ends_with(&format!("runs/pretrain/stage{}.safetensors", stage - 1)), "{name}: {init:?}");
             } else {
                 assert_eq!(cfg.init, None, "{name}: inherits the main job's init");
             }

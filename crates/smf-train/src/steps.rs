@@ -60,7 +60,7 @@ fn as_slices(v: &Option<(Vec<Tensor>, Vec<Tensor>)>) -> (Option<&[Tensor]>, Opti
 pub fn right_view_disparity(net: &TrainNet, left: &Tensor, right: &Tensor) -> Result<Tensor> {
     tch::no_grad(|| {
         let (fr_in, fl_in) = flip_for_right_view(left, right)?;
-        right_from_flipped(&net.model.forward_t(&fr_in, &fl_in, true)?.disparity)
+        right_from_flipped(&net.model.forward_maps(&fr_in, &fl_in, true, false)?.disparity)
     })
 }
 
@@ -98,7 +98,7 @@ pub fn self_supervised(
         let (al, ar) = as_slices(&vfm_aug);
         net.key_features.forward_t(&lan, &ran, al, ar, true)
     })?;
-    let d_aug = net.model.head.forward_t(&kl, &kr, size, true)?.disparity;
+    let d_aug = net.model.head.forward_maps(&kl, &kr, size, true, false)?.disparity;
     // right view by the flip trick, for the left-right check only
     let d_right = right_view_disparity(net, &ln, &rn)?;
     let d_left = &out.disparity;
