@@ -100,7 +100,8 @@ pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Res
     }
     let s = left.size();
     let ([b, c, h, w], opts) = ([s[0], s[1], s[2], s[3]], (left.kind(), left.device()));
-    let vol = Tensor::f_empty([b, groups, depth, h, w], opts)?;
+    // float32 like the whole-volume path's mean, also for bf16 features under autocast
+    let vol = Tensor::f_empty([b, groups, depth, h, w], (Kind::Float, left.device()))?;
     let scratch = Tensor::f_empty([b, c, h, w], opts)?;
     for d in 0..depth {
         let plane = vol.select(2, d);
