@@ -22,7 +22,6 @@ writes it, so the numbers have one source). Writes
   OUT_DIR/io.safetensors      `left`, `right` (ImageNet-normalised Motorcycle crops), `eval.pred1_s2`,
                               `eval.pred1_s3_up`, `eval.pred2_s4`, `train.0` .. `train.8`
 """
-import argparse
 import json
 import pathlib
 import sys
@@ -226,28 +225,11 @@ def pair(h, w):
 def main():
     from safetensors.torch import save_file
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("out")
-    ap.add_argument("--config", required=True)
-    ap.add_argument("--height", type=int, default=128)
-    ap.add_argument("--width", type=int, default=256)
-    ap.add_argument("--threads", type=int, default=0, help="intra-op threads (0: torch's default)")
-    args = ap.parse_args()
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    args, out = cfnet.reference_args(config=(str, None))
     model = build(json.loads(pathlib.Path(args.config).read_text()))
     save_file(stereo_weights(model), str(out / "stereo.safetensors"))
     save_file({k: v.contiguous() for k, v in model.vfm_weights().items()}, str(out / "vfm.safetensors"))
-    left, right = pair(args.height, args.width)
-    io = {"left": left, "right": right}
-    with torch.no_grad():
-        for name, t in zip(("pred1_s2", "pred1_s3_up", "pred2_s4"), model(left, right)):
-            io["eval." + name] = t
-        model.train()
-        for i, t in enumerate(model(left, right)):
-            io[f"train.{i}"] = t
+    io = cfnet.reference_outputs(model, *pair(args.height, args.width))
     save_file({k: v.contiguous() for k, v in io.items()}, str(out / "io.safetensors"))
     print(f"keys={len(stereo_weights(model))} vfm_keys={len(model.vfm_weights())}")
 

@@ -416,26 +416,27 @@ def motorcycle_crop(name, h, w, normalise=True):
     return (t - mean) / std
 
 
-def main():
+def reference_args(**extra):
+    """The command line both reference scripts share: OUT_DIR, crop size, threads (plus `extra`
+    options as name -> (type, default)); applies the thread count and creates OUT_DIR."""
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--width", type=int, default=256)
-    ap.add_argument("--maxdisp", type=int, default=256)
     ap.add_argument("--threads", type=int, default=0, help="intra-op threads (0: torch's default); the Rust side runs with the same count")
+    for name, (kind, default) in extra.items():
+        ap.add_argument(f"--{name}", type=kind, default=default, required=default is None)
     args = ap.parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(0)
-    gen = torch.Generator().manual_seed(1)
-    model = CFNetRef(args.maxdisp)
-    randomise_bn_and_uncertainty(model, gen)
-    sd = model.state_dict()
-    torch.save({"epoch": 0, "model": {"module." + k: v for k, v in sd.items()}}, out / "cfnet_official.pth")
-    left = motorcycle_crop("im0.png", args.height, args.width)
-    right = motorcycle_crop("im1.png", args.height, args.width)
+    return args, out
+
+
+def reference_outputs(model, left, right):
+    """`left`, `right` and the model's eval-mode (`eval.pred1_s2`, `eval.pred1_s3_up`,
+    `eval.pred2_s4`) and training-mode (`train.0` .. `train.8`) outputs on them."""
     io = {"left": left, "right": right}
     with torch.no_grad():
         model.eval()
@@ -444,7 +445,20 @@ def main():
         model.train()
         for i, t in enumerate(model(left, right)):
             io[f"train.{i}"] = t
-    torch.save(io, out / "cfnet_io.pth")
+    return io
+
+
+def main():
+    args, out = reference_args(maxdisp=(int, 256))
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(1)
+    model = CFNetRef(args.maxdisp)
+    randomise_bn_and_uncertainty(model, gen)
+    sd = model.state_dict()
+    torch.save({"epoch": 0, "model": {"module." + k: v for k, v in sd.items()}}, out / "cfnet_official.pth")
+    left = motorcycle_crop("im0.png", args.height, args.width)
+    right = motorcycle_crop("im1.png", args.height, args.width)
+    torch.save(reference_outputs(model, left, right), out / "cfnet_io.pth")
     print(f"keys={len(sd)} params={sum(p.numel() for p in model.parameters())}")
 
 
