@@ -75,17 +75,24 @@ fn check_outputs(name: &str, ours: &[Tensor], dir: &Path) -> Result<f64> {
     Ok(worst)
 }
 
-/// Run `case` on both sides (the worker only when the case has a reference). Files go to `dir`.
-pub fn run_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<BenchLine> {
+/// Set `case` up on both sides (the worker only when the case has a reference; its files go to
+/// `dir`) and build ours; also the number of timed runs the case takes.
+pub(crate) fn set_up(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<(crate::case::Forward, usize)> {
     opts.validate()?;
     tch::set_num_threads(opts.threads);
-    let name = case.name();
-    let reference = case.reference();
     case.prepare(dir, opts)?;
-    if let Some((kind, params)) = &reference {
+    if let Some((kind, params)) = &case.reference() {
         worker.setup(kind, params, dir, opts)?;
     }
-    let mut ours = case.build(dir, opts)?;
+    let n = case.max_runs().map_or(opts.n, |m| opts.n.min(m));
+    Ok((case.build(dir, opts)?, n))
+}
+
+/// Run `case` on both sides (the worker only when the case has a reference). Files go to `dir`.
+pub fn run_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<BenchLine> {
+    let name = case.name();
+    let reference = case.reference();
+    let (mut ours, n) = set_up(case, worker, dir, opts)?;
     let mut run_ours = || -> Result<(f64, Vec<Tensor>)> {
         synchronize(opts.device);
         let t = Instant::now();
@@ -95,7 +102,6 @@ pub fn run_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchO
     };
     let (mut smf, mut torch, mut rss, mut torch_rss) = (Vec::new(), Vec::new(), Vec::<f64>::new(), Vec::<f64>::new());
     let mut max_rel_err = None;
-    let n = case.max_runs().map_or(opts.n, |m| opts.n.min(m));
     for i in 0..opts.warmup + n {
         let timed = i >= opts.warmup;
         for side in if i % 2 == 0 { [0, 1] } else { [1, 0] } {

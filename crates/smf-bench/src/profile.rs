@@ -15,18 +15,11 @@ use std::time::Instant;
 
 /// The profile lines of `case` (its header line first).
 pub fn profile_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<Vec<String>> {
-    opts.validate()?;
-    tch::set_num_threads(opts.threads);
     let name = case.name();
-    case.prepare(dir, opts)?;
-    if let Some((kind, params)) = &case.reference() {
-        worker.setup(kind, params, dir, opts)?;
-    }
-    let mut ours = case.build(dir, opts)?;
+    let (mut ours, n) = crate::harness::set_up(case, worker, dir, opts)?;
     for _ in 0..opts.warmup {
         ours()?;
     }
-    let n = case.max_runs().map_or(opts.n, |m| opts.n.min(m));
     profile::enable(true, Some(opts.device));
     let t = Instant::now();
     let run = (0..n).try_for_each(|_| ours().map(drop));

@@ -87,8 +87,8 @@ fn valid_mask(depth: i64, w: i64, kind: Kind, device: tch::Device) -> Result<Ten
 /// `build_gwc_volume`: `[B, C, H, W]` pair → `[B, G, D, H, W]`; columns x < d stay 0.
 ///
 /// Without autograd, one plane per disparity as in CFNet's loop, but each product lands in one
-/// reused scratch buffer and each group mean is written straight into the volume (no temporaries,
-/// no copies: the loop's memory stays in cache). Under autograd (or [`functional`]) a few
+/// reused scratch buffer and each group mean is written straight into the volume (no per-plane
+/// allocation or copy). Under autograd (or [`functional`]) a few
 /// whole-volume ops instead (the left-padded right view unfolded over the disparities); the same
 /// products and group means either way.
 pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Tensor> {
