@@ -30,6 +30,10 @@ tasks:
            ~2 h, ~1.5 h and ~1.5 h on 2 CPU cores), each exported to runs/pretrain/stageN.safetensors and the next
            stage's start; stage 3's export is weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2|3 runs one;
            other args go to `smf train`, e.g. --resume, --device cuda)
+  heldout  score a network on the held-out synthetic scenes the pre-training was chosen on (seed 777,
+           8 scenes of 448x224, disparities 0.5-128 px; the [eval] of the stage-3 config): how much of
+           its general accuracy a network keeps, e.g. after the main job's adaptation to one pair
+           (args: --checkpoint C [default: the shipped weights], other args go to `smf train`)
   teacher  OpenCV SGBM maps for a training config's teacher labels and reference line
            (args: --config F; run by `train` before training)
   parity   compare the foundation-model encoders with their PyTorch references and the rectification with OpenCV [sam] [dinov2] [imgfocus] [names] [rectify]
@@ -56,6 +60,7 @@ fn main() -> Result<()> {
         "train" => train(&rest),
         "teacher" => teacher(&rest),
         "pretrain" => pretrain(&rest),
+        "heldout" => heldout(&rest),
         "parity" => parity::parity(&rest),
         "bench" => bench::bench(&rest),
         "fuzz" => fuzz(&rest),
@@ -238,22 +243,68 @@ fn pretrain(extra: &[String]) -> Result<()> {
     Ok(())
 }
 
-/// The stages `--stage N` selects (all when absent) and the arguments left for `smf train`.
-fn pretrain_stages(extra: &[String]) -> Result<(Vec<usize>, Vec<String>)> {
-    let mut rest = Vec::new();
-    let mut stages: Vec<usize> = (1..=STAGES.len()).collect();
-    let mut it = extra.iter();
+/// `cargo xtask heldout [--checkpoint C] [smf train args]`: evaluate C (a training checkpoint or
+/// exported weights of the main job's network) on the pre-training's held-out synthetic scenes,
+/// with no training step: `smf train` over a config made of the stage-3 pre-training's `[eval]`
+/// and `init = C` (runs/heldout/).
+fn heldout(extra: &[String]) -> Result<()> {
+    setup::ensure()?;
+    data()?;
+    let (checkpoint, rest) = take_flag(extra, "--checkpoint")?;
+    let checkpoint = checkpoint.map_or_else(|| root().join(SHIPPED), PathBuf::from);
+    if !checkpoint.is_file() {
+        bail!("--checkpoint {}: no such file", checkpoint.display());
+    }
+    let stage3 = root().join(STAGES[2].0);
+    let out_dir = root().join("runs/heldout");
+    let config = heldout_config(&std::fs::read_to_string(&stage3).with_context(|| format!("reading {}", stage3.display()))?, &checkpoint, &out_dir)
+        .with_context(|| format!("taking the held-out scenes from {}", stage3.display()))?;
+    std::fs::create_dir_all(&out_dir)?;
+    let path = out_dir.join("heldout.toml");
+    std::fs::write(&path, config)?;
+    run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--quiet", "--config"]).arg(&path).args(&rest))
+}
+
+/// The evaluation-only training config of [`heldout`]: `pretrain_config`'s `[eval]` (its best-
+/// checkpoint tracking off), starting from `checkpoint`, with both training stages switched off.
+fn heldout_config(pretrain_config: &str, checkpoint: &Path, out_dir: &Path) -> Result<String> {
+    let parsed: toml::Table = pretrain_config.parse()?;
+    let mut eval = parsed.get("eval").and_then(|e| e.as_table()).cloned().context("no [eval] table")?;
+    eval.insert("keep_best".into(), false.into());
+    let mut cfg = toml::Table::new();
+    cfg.insert("init".into(), checkpoint.display().to_string().into());
+    cfg.insert("out_dir".into(), out_dir.display().to_string().into());
+    for stage in ["pretrain", "finetune"] {
+        cfg.insert(stage.into(), toml::Value::Table(toml::Table::from_iter([("enabled".to_string(), false.into())])));
+    }
+    cfg.insert("eval".into(), eval.into());
+    Ok(toml::to_string(&cfg)?)
+}
+
+/// `flag VALUE` taken out of `args`: its value (when present) and the other arguments.
+fn take_flag(args: &[String], flag: &str) -> Result<(Option<String>, Vec<String>)> {
+    let (mut value, mut rest) = (None, Vec::new());
+    let mut it = args.iter();
     while let Some(a) = it.next() {
-        if a == "--stage" {
-            let v = it.next().context("--stage needs 1, 2 or 3")?;
-            stages = match v.parse::<usize>() {
-                Ok(n) if (1..=STAGES.len()).contains(&n) => vec![n],
-                _ => bail!("--stage {v:?}: the pre-training has stages 1, 2 and 3"),
-            };
+        if a == flag {
+            value = Some(it.next().with_context(|| format!("{flag} needs a value"))?.clone());
         } else {
             rest.push(a.clone());
         }
     }
+    Ok((value, rest))
+}
+
+/// The stages `--stage N` selects (all when absent) and the arguments left for `smf train`.
+fn pretrain_stages(extra: &[String]) -> Result<(Vec<usize>, Vec<String>)> {
+    let (stage, rest) = take_flag(extra, "--stage")?;
+    let stages = match stage {
+        None => (1..=STAGES.len()).collect(),
+        Some(v) => match v.parse::<usize>() {
+            Ok(n) if (1..=STAGES.len()).contains(&n) => vec![n],
+            _ => bail!("--stage {v:?}: the pre-training has stages 1, 2 and 3"),
+        },
+    };
     Ok((stages, rest))
 }
 
@@ -354,4 +405,31 @@ fn full_res(extra: &[String]) -> Result<()> {
 fn doctor() -> Result<()> {
     setup::ensure()?;
     run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "doctor"]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `heldout` scores on exactly the stage-3 pre-training's held-out scenes, with no training.
+    #[test]
+    fn the_heldout_config_is_the_pretrainings_eval_without_training() {
+        let stage3 = std::fs::read_to_string(root().join(STAGES[2].0)).unwrap();
+        let text = heldout_config(&stage3, Path::new("/x/c.safetensors"), Path::new("/runs/h")).unwrap();
+        let cfg: toml::Table = text.parse().unwrap();
+        let (ours, theirs) = (cfg["eval"].as_table().unwrap(), stage3.parse::<toml::Table>().unwrap()["eval"].as_table().unwrap().clone());
+        assert_eq!(ours["data"], theirs["data"]);
+        assert_eq!((ours["data"]["seed"].as_integer(), ours["data"]["length"].as_integer()), (Some(777), Some(8)));
+        assert_eq!((ours["keep_best"].as_bool(), cfg["init"].as_str()), (Some(false), Some("/x/c.safetensors")));
+        assert!(["pretrain", "finetune"].iter().all(|s| cfg[*s]["enabled"].as_bool() == Some(false)));
+        assert!(heldout_config("[pretrain]\nsteps = 1\n", Path::new("c"), Path::new("o")).is_err());
+    }
+
+    #[test]
+    fn flags_are_taken_out_of_the_arguments() {
+        let args: Vec<String> = ["--stage", "2", "--resume"].iter().map(|s| s.to_string()).collect();
+        assert_eq!(pretrain_stages(&args).unwrap(), (vec![2], vec!["--resume".to_string()]));
+        assert!(pretrain_stages(&args[..1]).is_err());
+        assert!(pretrain_stages(&["--stage".into(), "4".into()]).is_err());
+    }
 }

@@ -74,4 +74,11 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     let (from_plain, _) = infer(&plain, "from_plain.pfm", &["--config", "dinov2_vit_s"]);
     assert!(err.contains("network \"dinov2_vit_s\" from the checkpoint's run state"), "{err}");
     assert_eq!(from_training.data, from_plain.data);
+
+    // the label-free line's agreement with the SGBM map is the prediction scored against that map
+    let line = text.lines().find(|l| l.starts_with("label-free motorcycle stage=finetune ")).expect("no label-free finetune line");
+    let printed: f64 = line.split_whitespace().find_map(|w| w.strip_prefix("opencv_sgbm_bad2=")).expect("no agreement field").parse().unwrap();
+    let map = smf_data::teacher::read_classical_map(&sgbm, from_training.width, from_training.height).unwrap();
+    let against = smf_data::metrics::evaluate_map(&from_training.data, &map, None, &Default::default()).unwrap();
+    assert!(against.pixels > 0 && (against.bad2() - printed).abs() < 0.006, "{} vs printed {printed}", against.bad2());
 }

@@ -52,6 +52,31 @@ pub struct StageConfig {
     /// `0`: α at its maximum from the first step (no curriculum).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub occlusion_ramp_steps: Option<u64>,
+    /// How BatchNorm normalises during this stage's steps (`batch` = each batch's statistics,
+    /// updating the running ones; `frozen` = the running statistics of the network it starts
+    /// from, unchanged).
+    #[serde(default)]
+    pub batchnorm: BatchNormMode,
+}
+
+/// BatchNorm during training steps (`[<stage>] batchnorm`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BatchNormMode {
+    /// Batch statistics, running statistics updated (PyTorch's `train()`).
+    #[default]
+    Batch,
+    /// The running statistics the stage starts with, never updated (PyTorch's `eval()` on the
+    /// BatchNorm layers): on batch-1 adaptation to one pair they keep the pre-training's
+    /// normalisation instead of drifting to that pair's crops.
+    Frozen,
+}
+
+impl BatchNormMode {
+    /// Batch statistics (what `train` means for `forward_t`).
+    pub fn is_batch(&self) -> bool {
+        *self == BatchNormMode::Batch
+    }
 }
 
 impl StageConfig {
@@ -369,6 +394,7 @@ mod tests {
         assert!(f.occlusion_ramp() > 0 && f.crop.iter().all(|c| c % 32 == 0));
         assert_eq!(d.losses.smoothness.scale, smf_losses::DisparityScale::MeanNormalized);
         assert!(d.losses.weights.teacher > 0.0);
+        assert_eq!(f.batchnorm, BatchNormMode::Frozen, "batch-1 adaptation keeps the pre-training's statistics");
         let r = d.eval.as_ref().unwrap().reference.as_ref().unwrap();
         assert_eq!((r.method.as_str(), r.suffix.as_str()), ("opencv_sgbm", ".sgbm.pfm"));
         // the config's data roots are relative to the workspace (where `cargo xtask train` runs)
@@ -379,6 +405,26 @@ mod tests {
         let jobs = d.teacher_jobs().unwrap();
         assert_eq!(jobs.len(), 1, "teacher and reference share Motorcycle's one SGBM map: {jobs:?}");
         assert_eq!((jobs[0].out.file_name().unwrap().to_str(), jobs[0].max_disp), (Some("im0.sgbm.pfm"), 68.0));
+    }
+
+    /// The ablation rows' configs (docs/accuracy.md) parse over the main job's defaults and only
+    /// shorten it: same network, same start, same teacher and reference.
+    #[test]
+    fn every_ablation_config_parses_as_a_variant_of_the_main_job() {
+        let d = TrainConfig::load(None).unwrap();
+        let dir = smf_core::workspace_root().join("configs/ablation");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let cfg = TrainConfig::load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
+            let name = path.display();
+            assert_eq!((&cfg.model, &cfg.init, &cfg.eval), (&d.model, &d.init, &d.eval), "{name}");
+            let (f, main) = (cfg.finetune.as_ref().unwrap(), d.finetune.as_ref().unwrap());
+            assert!(f.steps <= main.steps && f.teacher == main.teacher, "{name}");
+            assert!(cfg.out_dir.starts_with("runs/ablation"), "{name}: writes over another run");
+            n += 1;
+        }
+        assert!(n >= 9, "{n} ablation configs");
     }
 
     #[test]
@@ -410,6 +456,7 @@ mod tests {
             if name == "sam_vit_l_kitti" {
                 let l = &cfg.losses;
                 assert_eq!((l.weights.smooth, l.weights.teacher, l.smoothness.scale), (10.0, 0.0, smf_losses::DisparityScale::Raw), "the paper's losses");
+                assert_eq!(cfg.finetune.as_ref().unwrap().batchnorm, BatchNormMode::Batch, "the paper trains BatchNorm on batch statistics");
             }
         }
         assert!(n >= 3);

@@ -27,6 +27,10 @@ pub struct Evaluation {
     pub label_free: Option<LabelFreeMetrics>,
     /// The first sample and its predicted disparity (row-major, its size).
     pub first: Option<(StereoSample, Vec<f32>)>,
+    /// The prediction scored against the reference method's maps instead of the ground truth, on
+    /// the pixels that method predicts (label-free: how closely the network follows, e.g., the SGBM
+    /// teacher it was adapted with), when a reference suffix was given.
+    pub against_reference: Option<Metrics>,
 }
 
 /// Left-view disparity of one sample at full size, row-major.
@@ -51,12 +55,13 @@ pub fn label_free_sample(model: &SmFormer, sample: &StereoSample, device: Device
 }
 
 /// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size,
-/// against their ground truth, and with `label_free` also by the label-free numbers; a set
-/// without ground truth needs `label_free`.
-pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool) -> Result<Evaluation> {
+/// against their ground truth, and with `label_free` also by the label-free numbers and, given
+/// `reference` (a classical method's map suffix), against that method's maps; a set without ground
+/// truth needs `label_free`.
+pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>) -> Result<Evaluation> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
     let (mut total, mut with_gt, mut free) = (Metrics::default(), 0usize, Vec::new());
-    let mut first = None;
+    let (mut first, mut against) = (None, reference.map(|_| Metrics::default()));
     for i in 0..n {
         let sample = data.get(i)?;
         let pred = if label_free {
@@ -74,11 +79,21 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
             None if label_free => {}
             None => return Err(Error::invalid(format!("{} sample {}", data.name(), sample.name), "has no ground truth to evaluate against (set `[eval] label_free = true` to score it without)")),
         }
+        if let (Some(total), Some(suffix)) = (against.as_mut(), reference) {
+            total.add(&evaluate_map(&pred, &reference_map(data, i, &sample, suffix)?, None, &EvalOptions::default())?);
+        }
         if first.is_none() {
             first = Some((sample, pred));
         }
     }
-    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first })
+    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against })
+}
+
+/// The classical method's stored map of sample `i` (`<left stem><suffix>`), at the sample's size.
+fn reference_map(data: &dyn Dataset, i: usize, sample: &StereoSample, suffix: &str) -> Result<smf_data::DisparityMap> {
+    let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "a reference needs a dataset read from files"))?;
+    let path = smf_data::teacher::teacher_path(&files.left, suffix);
+    smf_data::teacher::read_classical_map(&path, sample.left.width, sample.left.height)
 }
 
 /// Score a classical method's stored maps (`<left stem><suffix>` beside each left image; +inf, NaN
@@ -91,9 +106,7 @@ pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<u
     for i in 0..n {
         let sample = data.get(i)?;
         let gt = sample.disparity.as_ref().ok_or_else(|| Error::invalid(&sample.name, "has no ground truth to evaluate against"))?;
-        let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "a reference needs a dataset read from files"))?;
-        let path = smf_data::teacher::teacher_path(&files.left, suffix);
-        let map = smf_data::teacher::read_classical_map(&path, gt.width, gt.height)?;
+        let map = reference_map(data, i, &sample, suffix)?;
         total.add(&evaluate_map(&map.data, gt, None, &EvalOptions { max_disp: None, dense: true })?);
     }
     Ok(total)

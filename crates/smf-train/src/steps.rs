@@ -27,9 +27,10 @@ pub fn supervised_config(net: &TrainNet, cfg: &LossConfig) -> SupervisedConfig {
     cfg.supervised.for_model(net.model.config().cost.maxdisp as f64)
 }
 
-/// Supervised step: `gt` `[B, H, W]` (invalid pixels 0 or non-finite).
-pub fn supervised(net: &TrainNet, pair: Pair<'_>, gt: &Tensor, cfg: &LossConfig) -> Result<Objective> {
-    let out = net.model.forward_t(&imagenet_normalize(pair.left), &imagenet_normalize(pair.right), true)?;
+/// Supervised step: `gt` `[B, H, W]` (invalid pixels 0 or non-finite); BatchNorm on batch
+/// statistics when `bn_train`, else on its running ones.
+pub fn supervised(net: &TrainNet, pair: Pair<'_>, gt: &Tensor, cfg: &LossConfig, bn_train: bool) -> Result<Objective> {
+    let out = net.model.forward_maps(&imagenet_normalize(pair.left), &imagenet_normalize(pair.right), bn_train, true)?;
     let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
     let loss = supervised_loss(maps, gt, &cfg.output_weights, &supervised_config(net, cfg))?;
     let value = loss.f_double_value(&[])?;
@@ -55,12 +56,12 @@ fn as_slices(v: &Option<(Vec<Tensor>, Vec<Tensor>)>) -> (Option<&[Tensor]>, Opti
 }
 
 /// The right view's disparity for the left-right check (§3.4, M_v), by the flip trick, without
-/// gradient and with BatchNorm in the same (training) mode as the left view's pass, so both maps
-/// come from the same normalisation.
-pub fn right_view_disparity(net: &TrainNet, left: &Tensor, right: &Tensor) -> Result<Tensor> {
+/// gradient and with BatchNorm in the same mode as the left view's pass (`bn_train`), so both
+/// maps come from the same normalisation.
+pub fn right_view_disparity(net: &TrainNet, left: &Tensor, right: &Tensor, bn_train: bool) -> Result<Tensor> {
     tch::no_grad(|| {
         let (fr_in, fl_in) = flip_for_right_view(left, right)?;
-        right_from_flipped(&net.model.forward_maps(&fr_in, &fl_in, true, false)?.disparity)
+        right_from_flipped(&net.model.forward_maps(&fr_in, &fl_in, bn_train, false)?.disparity)
     })
 }
 
@@ -73,7 +74,8 @@ pub fn teacher_loss(net: &TrainNet, maps: &[Tensor], teacher: &Tensor, cfg: &Los
 }
 
 /// Self-supervised step (§3.5): `standard` and `augmented` share geometry (same crop); `teacher`
-/// proxy labels `[B, H, W]` add the teacher term when the stage has them.
+/// proxy labels `[B, H, W]` add the teacher term when the stage has them. Every pass runs
+/// BatchNorm on batch statistics when `bn_train`, else on the running ones.
 pub fn self_supervised(
     net: &TrainNet,
     queue: &KeyQueue,
@@ -81,6 +83,7 @@ pub fn self_supervised(
     augmented: Pair<'_>,
     teacher: Option<&Tensor>,
     cfg: &LossConfig,
+    bn_train: bool,
     rng: &mut impl rand::Rng,
 ) -> Result<SelfSupervisedOutput> {
     let (ln, rn) = (imagenet_normalize(standard.left), imagenet_normalize(standard.right));
@@ -89,18 +92,18 @@ pub fn self_supervised(
     // standard branch, query encoder θ
     let vfm = net.model.backbone_pair(&ln, &rn)?;
     let (vl, vr) = as_slices(&vfm);
-    let (fl, fr) = net.model.features(&ln, &rn, vl, vr, true)?;
-    let out = net.model.head.forward_t(&fl, &fr, size, true)?;
+    let (fl, fr) = net.model.features(&ln, &rn, vl, vr, bn_train)?;
+    let out = net.model.head.forward_maps(&fl, &fr, size, bn_train, true)?;
     let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
     // augmented branch: key encoder ξ (no gradient), shared cost head (gradient)
     let vfm_aug = net.model.backbone_pair(&lan, &ran)?;
     let (kl, kr) = tch::no_grad(|| {
         let (al, ar) = as_slices(&vfm_aug);
-        net.key_features.forward_t(&lan, &ran, al, ar, true)
+        net.key_features.forward_t(&lan, &ran, al, ar, bn_train)
     })?;
-    let d_aug = net.model.head.forward_maps(&kl, &kr, size, true, false)?.disparity;
+    let d_aug = net.model.head.forward_maps(&kl, &kr, size, bn_train, false)?.disparity;
     // right view by the flip trick, for the left-right check only
-    let d_right = right_view_disparity(net, &ln, &rn)?;
+    let d_right = right_view_disparity(net, &ln, &rn, bn_train)?;
     let d_left = &out.disparity;
     let mask = left_right_mask(&d_left.detach(), &d_right, cfg.disparity_difference.tau_warp)?;
     let valid_fraction = mask.f_mean(tch::Kind::Float)?.f_double_value(&[])?;
@@ -138,12 +141,14 @@ mod tests {
         let net = TrainNet::new(&cfg, Device::Cpu).unwrap();
         let img = || imagenet_normalize(&Tensor::rand([1, 3, 64, 128], (Kind::Float, Device::Cpu)));
         let (l, r) = (img(), img());
-        let got = right_view_disparity(&net, &l, &r).unwrap();
-        assert!(!got.requires_grad());
         let (fr, fl) = flip_for_right_view(&l, &r).unwrap();
         let mode = |train| tch::no_grad(|| right_from_flipped(&net.model.forward_t(&fr, &fl, train).unwrap().disparity).unwrap());
-        let diff = |a: &Tensor| (a - &got).abs().max().double_value(&[]);
-        assert!(diff(&mode(true)) < 1e-4, "training mode: {}", diff(&mode(true)));
-        assert!(diff(&mode(false)) > 1e-3, "eval mode gives another map: {}", diff(&mode(false)));
+        for (bn_train, other) in [(true, false), (false, true)] {
+            let got = right_view_disparity(&net, &l, &r, bn_train).unwrap();
+            assert!(!got.requires_grad());
+            let diff = |a: &Tensor| (a - &got).abs().max().double_value(&[]);
+            assert!(diff(&mode(bn_train)) < 1e-4, "bn_train {bn_train}: {}", diff(&mode(bn_train)));
+            assert!(diff(&mode(other)) > 1e-3, "the other mode gives another map: {}", diff(&mode(other)));
+        }
     }
 }

@@ -408,14 +408,14 @@ impl Trainer {
         let (objective, new_keys) = match stage {
             Stage::Pretrain => {
                 let gt = tb.disparity.as_ref().ok_or_else(|| Error::invalid(&batch.names[0], "pre-training needs ground-truth disparity"))?;
-                (steps::supervised(&self.net, pair, &gt.squeeze_dim(1), &self.cfg.losses)?, None)
+                (steps::supervised(&self.net, pair, &gt.squeeze_dim(1), &self.cfg.losses, cfg.batchnorm.is_batch())?, None)
             }
             Stage::Finetune => {
                 let missing = || Error::invalid("loader", "fine-tuning needs the augmented branch");
                 let aug = Pair { left: tb.aug_left.as_ref().ok_or_else(missing)?, right: tb.aug_right.as_ref().ok_or_else(missing)? };
                 // the batch's disparity is the teacher's proxy when the stage has one (never GT)
                 let teacher = cfg.teacher.as_ref().filter(|t| t.enabled).and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
-                let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, &mut rng)?;
+                let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, cfg.batchnorm.is_batch(), &mut rng)?;
                 record.insert("valid_fraction".into(), out.valid_fraction);
                 (out.objective, Some(out.new_keys))
             }
@@ -508,15 +508,24 @@ impl Trainer {
             return Ok(None);
         }
         let data = ev.data.open()?;
-        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free)?;
+        let reference = ev.reference.as_ref().filter(|r| r.enabled && ev.label_free);
+        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free, reference.map(|r| r.suffix.as_str()))?;
         let mut rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name});
         if let Some(m) = &result.metrics {
             println!("eval {} stage={} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
             (rec["epe"], rec["bad2"], rec["d1"]) = (m.epe().into(), m.bad2().into(), m.d1().into());
         }
         if let Some(f) = &result.label_free {
+            // agreement with the reference method where it has values (no ground truth involved)
+            let against = match (&result.against_reference, reference) {
+                (Some(m), Some(r)) => {
+                    rec["against_reference"] = serde_json::json!({"method": r.method, "bad2": m.bad2(), "epe": m.epe()});
+                    format!(" {}_bad2={:.2}", r.method, m.bad2())
+                }
+                _ => String::new(),
+            };
             println!(
-                "label-free {} stage={} photo={:.4} lr1={:.2} lr3={:.2} valid={:.2} smooth={:.4}",
+                "label-free {} stage={} photo={:.4} lr1={:.2} lr3={:.2} valid={:.2} smooth={:.4}{against}",
                 ev.name, stage.name(), f.photometric, f.lr_within_1px, f.lr_within_3px, f.valid, f.smoothness
             );
             rec["label_free"] = serde_json::to_value(f).map_err(|e| Error::invalid("label-free metrics", e.to_string()))?;

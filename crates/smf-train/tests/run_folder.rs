@@ -141,3 +141,33 @@ fn photometric_best_needs_label_free_evaluation() {
     let err = TrainConfig::load(Some(&path)).unwrap_err().to_string();
     assert!(err.contains("label_free") && err.contains("bad.toml"), "{err}");
 }
+
+/// `[finetune] batchnorm = "frozen"` adapts the weights but leaves every BatchNorm's running
+/// statistics as the network started (the main job's batch-1 adaptation); `batch` updates them.
+#[test]
+fn frozen_batchnorm_keeps_the_running_statistics_while_the_weights_adapt() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |mode: &str| {
+        let cfg = config_with(dir.path(), mode, |t| {
+            t.replace("[pretrain]\nenabled = true", "[pretrain]\nenabled = false")
+                .replace("checkpoint_every = 2", "checkpoint_every = 1")
+                .replace("occlusion_ramp_steps = 2", &format!("occlusion_ramp_steps = 2\nbatchnorm = \"{mode}\""))
+        });
+        trainer(cfg.clone(), false, Some(2)).unwrap().run().unwrap();
+        let at = |step: u64| smf_train::checkpoint::load(cfg.out_dir.join(format!("checkpoints/finetune-step{step:08}.safetensors"))).unwrap().tensors;
+        (at(1), at(2))
+    };
+    let ((frozen1, frozen), (_, batch)) = (run("frozen"), run("batch"));
+    let is_stat = |k: &&String| k.ends_with("running_mean") || k.ends_with("running_var");
+    let stats: Vec<&String> = frozen.keys().filter(is_stat).collect();
+    assert!(stats.len() > 10, "{} BatchNorm statistics", stats.len());
+    let untouched = |k: &String| {
+        let t = &frozen[k];
+        let init = if k.ends_with("running_mean") { t.zeros_like() } else { t.ones_like() };
+        t.allclose(&init, 0.0, 0.0, false)
+    };
+    assert!(stats.iter().all(|k| untouched(k)), "frozen: a running statistic moved");
+    assert!(stats.iter().any(|k| !batch[*k].allclose(&frozen[*k], 1e-6, 1e-6, false)), "batch: no running statistic moved");
+    let moved = frozen.keys().filter(|k| k.ends_with(".weight")).filter(|k| frozen1.contains_key(*k) && !frozen1[*k].allclose(&frozen[*k], 0.0, 0.0, false)).count();
+    assert!(moved > 10, "frozen: only {moved} weights changed between steps 1 and 2");
+}
