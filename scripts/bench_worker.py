@@ -13,7 +13,8 @@ Commands:
 
 KIND: sam (segment_anything's ImageEncoderViT blocks), dinov2 (transformers' Dinov2Model),
 gwc_volume / concat_volume / warped_volume / hourglass / cfnet (the official-CFNet re-creation in
-scripts/stereo_cfnet_names.py), smformer (the whole network, scripts/smformer_ref.py), onnx.
+scripts/stereo_cfnet_names.py), smformer (the whole network, scripts/smformer_ref.py), train_step
+(one self-supervised training step, scripts/train_step_ref.py), onnx.
 """
 import json
 import pathlib
@@ -143,6 +144,17 @@ def smformer(p):
     return model, smformer_ref.stereo_weights(model), {"left": left, "right": right}, lambda l, r: [model(l, r)[2]]
 
 
+def train_step(p):
+    """One dual-branch self-supervised training step under the main job's objective and optimiser
+    (scripts/train_step_ref.py) on a Motorcycle crop; `run` times the whole step (forward, backward,
+    AdamW, EMA, queue). Outputs: the first step's photo, smooth and teacher terms."""
+    import train_step_ref
+
+    step = train_step_ref.TrainStep(p["config"])
+    save_file({k: v.contiguous() for k, v in step.model.vfm_weights().items()}, str(pathlib.Path(p["dir"]) / "vfm.safetensors"))
+    return step.model, smformer_ref.stereo_weights(step.model), train_step_ref.inputs(p["h"], p["w"]), step.step
+
+
 def onnx(p):
     """The network `smf export --format onnx` writes: the Rust side's traced module (`traced.pt` in
     the case folder, the shipped weights) converted by the same code, run by onnxruntime on the CPU
@@ -167,7 +179,7 @@ def onnx(p):
 
 
 CASES = {"sam": sam, "dinov2": dinov2, "gwc_volume": gwc_volume, "concat_volume": concat_volume,
-         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet, "smformer": smformer, "onnx": onnx}
+         "warped_volume": warped_volume, "hourglass": hourglass, "cfnet": cfnet, "smformer": smformer, "train_step": train_step, "onnx": onnx}
 
 
 # ----------------------------------------------------------------------------------------- worker

@@ -306,9 +306,9 @@ class CascadeHead(nn.Module):
         o2 = convs[3](o1)
         return c0, o1, o2
 
-    def cascade(self, fl, fr, H, W):
+    def cascade(self, fl, fr, H, W, maps=None):
         """Both views' pyramids of an H x W pair → eval: (pred1_s2, pred1_s3_up, pred2_s4); training:
-        the nine maps."""
+        the nine maps (`maps` chooses apart from the module's mode, as smf-stereo's `forward_maps`)."""
         vols = []
         for s, div in ((4, 8), (5, 16), (6, 32)):
             d = self.maxdisp // div
@@ -351,7 +351,7 @@ class CascadeHead(nn.Module):
         mu2 = regress(p2, s2)
         full = lambda t, k: F.interpolate(t * k, (H, W), mode="bilinear", align_corners=True).squeeze(1)
         pred1_s2, pred1_s3_up, pred2_s4 = full(mu2, 2), full(mu3, 4), full(mu4, 8)
-        if not self.training:
+        if not (self.training if maps is None else maps):
             return pred1_s2, pred1_s3_up, pred2_s4
 
         def full_range(cost):

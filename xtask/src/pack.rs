@@ -27,10 +27,12 @@ pub const LIMIT_BYTES: u64 = 64 << 20;
 pub const RUN_PATH: &str = "$ORIGIN";
 
 const BINARIES: [(&str, &str); 3] = [("smf-cli", "smf"), ("smf-bench", "smf-bench"), ("smf-dist", "smf-dist-selftest")];
-const SCRIPTS: [&str; 8] = [
+const SCRIPTS: [&str; 10] = [
     "bench_worker.py",
     "stereo_cfnet_names.py",
     "smformer_ref.py",
+    "train_step_ref.py",
+    "losses_reference.py",
     "vfm_encoders.py",
     "vfm_reference.py",
     "device_check.py",

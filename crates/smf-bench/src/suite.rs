@@ -9,7 +9,8 @@ use smf_vfm::SamConfig;
 /// sides run the same depth), CFNet's volumes / cascade volume / hourglass at their KITTI-size
 /// (384×1248) shapes, the CFNet baseline on a 256×512 Motorcycle crop, and three whole SMFormer
 /// networks against the whole-network reference: `tiny` at 256×512, the main job's `dinov2_vit_s`
-/// at 512×768 (Motorcycle's evaluation size) and `sam_vit_b` at 384×1248 (KITTI). On CUDA the
+/// at 512×768 (Motorcycle's evaluation size) and `sam_vit_b` at 384×1248 (KITTI), and one training
+/// step of the main job (`dinov2_vit_s`, its 256×448 crop, the dual-branch objective). On CUDA the
 /// KITTI-size ViT-L encoder and `sam_vit_l` forward (the headline number) are added.
 pub fn default_cases(cuda: bool) -> Vec<Case> {
     let mut cases = vec![
@@ -23,6 +24,7 @@ pub fn default_cases(cuda: bool) -> Vec<Case> {
         Case::SmFormer { preset: "tiny".into(), h: 256, w: 512 },
         Case::SmFormer { preset: "dinov2_vit_s".into(), h: 512, w: 768 },
         Case::SmFormer { preset: "sam_vit_b".into(), h: 384, w: 1248 },
+        Case::TrainStep { preset: "dinov2_vit_s".into(), h: 256, w: 448 },
     ];
     if !cuda {
         cases.push(Case::Onnx { h: 256, w: 512 });
@@ -46,6 +48,7 @@ pub fn smoke_cases() -> Vec<Case> {
         Case::Hourglass { c: 4, d: 8, h: 8, w: 12 },
         Case::Cfnet { h: 64, w: 128, maxdisp: 64 },
         Case::SmFormer { preset: "tiny".into(), h: 64, w: 256 },
+        Case::TrainStep { preset: "tiny".into(), h: 64, w: 256 },
         Case::Onnx { h: 64, w: 128 },
     ]
 }

@@ -30,8 +30,14 @@ fn every_reference_kind_runs_side_by_side_on_the_same_weights() {
         assert_eq!(field(&text, "smf_ms"), format!("{:.1}", line.smf_ms).parse::<f64>().unwrap(), "{text}");
         assert!(field(&text, "peak_rss_mb") > 0.0 && field(&text, "torch_peak_rss_mb") > 0.0, "{text}");
         let err = line.max_rel_err.expect("every smoke case has a reference");
-        // the random tiny SMFormer amplifies float noise tenfold (smf-stereo's smformer_reference test)
-        let tol = if matches!(case, Case::SmFormer { .. }) { 1e-3 } else { 1e-4 };
+        // the random tiny SMFormer amplifies float noise tenfold (smf-stereo's smformer_reference
+        // test); its training step's smoothness term measured 9e-4 (the main job's dinov2_vit_s at
+        // 256×448: every compared term ≤ 1.6e-5)
+        let tol = match case {
+            Case::SmFormer { .. } => 1e-3,
+            Case::TrainStep { .. } => 5e-3,
+            _ => 1e-4,
+        };
         assert!(err <= tol, "{}: our outputs differ from the reference's by {err}", case.name());
     }
 }

@@ -61,9 +61,17 @@ pub fn run(cfg: &StereoConfig, dir: &Path, h: i64, w: i64, threads: i32) -> Resu
 pub fn load(vs: &VarStore, cfg: &StereoConfig, stereo: &Path, vfm: &Path, tweak: impl FnOnce(&mut smf_vfm::VfmConfig)) -> Result<SmFormer> {
     let cfg = reference_config(cfg)?;
     let model = SmFormer::build_with(vs, &cfg, tweak)?;
-    let vfm_cfg = smf_vfm::VfmConfig::preset(&cfg.backbone.as_ref().expect("checked").preset)?;
+    load_weights(vs, &model, stereo, vfm)?;
+    Ok(model)
+}
+
+/// Load the reference's weights into `model`, already built in `vs` (e.g. a training network's
+/// query store): the VFM strictly from `vfm`, everything else strictly from `stereo`.
+pub fn load_weights(vs: &VarStore, model: &SmFormer, stereo: &Path, vfm: &Path) -> Result<()> {
+    let preset = &model.config().backbone.as_ref().ok_or_else(|| Error::invalid(format!("config {:?}", model.config().name), "the SMFormer reference needs a [backbone]"))?.preset;
+    let vfm_cfg = smf_vfm::VfmConfig::preset(preset)?;
     let prefix = model.backbone.as_ref().map_or(BACKBONE_PREFIX, |b| b.var_prefix());
     smf_vfm::load_pretrained(vs, prefix, vfm, &vfm_cfg)?;
     Checkpoint::open(stereo)?.load_into_except(vs, |k| k.starts_with(&format!("{BACKBONE_PREFIX}.")))?;
-    Ok(model)
+    Ok(())
 }

@@ -209,3 +209,15 @@ impl AdamW {
         Ok(())
     }
 }
+/// The optimiser a run of `cfg` trains `net` with: `cfg.optim`, one group per `group_lr_mult`
+/// entry (the network's parameter groups), over its trainable variables.
+pub fn for_network(cfg: &crate::TrainConfig, net: &crate::network::TrainNet) -> Result<AdamW> {
+    let groups = cfg
+        .group_lr_mult
+        .iter()
+        .enumerate()
+        .map(|(i, m)| Group { name: format!("group{i}"), lr_mult: *m, weight_decay: cfg.optim.weight_decay })
+        .collect();
+    AdamW::new(cfg.optim.clone(), groups, net.trainable())
+}
+

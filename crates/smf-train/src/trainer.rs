@@ -9,7 +9,7 @@ use crate::run_lock::RunLock;
 use crate::eval::evaluate;
 use crate::log::{read_jsonl, MetricsLog};
 use crate::network::TrainNet;
-use crate::optim::{AdamW, Group};
+use crate::optim::AdamW;
 use crate::steps::{self, Pair};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
@@ -243,14 +243,7 @@ impl Trainer {
     }
 
     fn optimizer(&self) -> Result<AdamW> {
-        let groups = self
-            .cfg
-            .group_lr_mult
-            .iter()
-            .enumerate()
-            .map(|(i, m)| Group { name: format!("group{i}"), lr_mult: *m, weight_decay: self.cfg.optim.weight_decay })
-            .collect();
-        AdamW::new(self.cfg.optim.clone(), groups, self.net.trainable())
+        crate::optim::for_network(&self.cfg, &self.net)
     }
 
     fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {

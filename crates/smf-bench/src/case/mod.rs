@@ -4,6 +4,7 @@
 
 mod cost;
 mod network;
+mod train;
 mod vfm;
 
 use crate::options::BenchOptions;
@@ -38,6 +39,10 @@ pub enum Case {
     /// A full SMFormer forward of a stereo preset (eval, first-stage disparity compared) on a
     /// Motorcycle crop against the whole-network reference.
     SmFormer { preset: String, h: i64, w: i64 },
+    /// One dual-branch self-supervised training step of a stereo preset under the main job's
+    /// objective and optimiser (forward, backward, AdamW, EMA, queue) on an `h × w` Motorcycle crop
+    /// against scripts/train_step_ref.py.
+    TrainStep { preset: String, h: i64, w: i64 },
     /// The shipped `dinov2_vit_s` network on a Motorcycle crop: our `Predictor` against its
     /// `smf export --format onnx` graph under onnxruntime (CPU).
     Onnx { h: i64, w: i64 },
@@ -55,6 +60,7 @@ impl Case {
             Case::Hourglass { c, d, h, w } => format!("hourglass_c{c}_{d}x{h}x{w}"),
             Case::Cfnet { h, w, .. } => format!("cfnet_{h}x{w}"),
             Case::SmFormer { preset, h, w } => format!("smformer_{preset}_{h}x{w}"),
+            Case::TrainStep { preset, h, w } => format!("train_step_{preset}_{h}x{w}"),
             Case::Onnx { h, w } => format!("onnxruntime_dinov2_vit_s_{h}x{w}"),
         }
     }
@@ -64,11 +70,8 @@ impl Case {
         match self {
             Case::Sam { cfg, h, w } => Some(("sam", vfm::params(cfg, *h, *w))),
             Case::Dinov2 { cfg, h, w } => Some(("dinov2", vfm::params(cfg, *h, *w))),
-            Case::SmFormer { preset, h, w } => {
-                let cfg = smf_stereo::StereoConfig::preset(preset).ok()?;
-                let config = smf_stereo::reference::config_value(&cfg).ok()?;
-                Some(("smformer", serde_json::json!({"config": config, "h": h, "w": w})))
-            }
+            Case::SmFormer { preset, h, w } => Some(("smformer", network_params(preset, *h, *w)?)),
+            Case::TrainStep { preset, h, w } => Some(("train_step", network_params(preset, *h, *w)?)),
             Case::Cfnet { h, w, maxdisp } => Some(("cfnet", serde_json::json!({"h": h, "w": w, "maxdisp": maxdisp}))),
             Case::Onnx { h, w } => Some(("onnx", serde_json::json!({"h": h, "w": w}))),
             other => cost::reference(other),
@@ -79,7 +82,7 @@ impl Case {
     /// size takes about 25 s a side on 2 cores, CFNet at 256×512 about 10 s).
     pub fn max_runs(&self) -> Option<usize> {
         match self {
-            Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } => Some(5),
+            Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } | Case::TrainStep { .. } => Some(5),
             _ => None,
         }
     }
@@ -100,9 +103,17 @@ impl Case {
             Case::Cfnet { maxdisp, .. } => network::cfnet(*maxdisp, dir, opts),
             Case::SmFormer { preset, .. } => network::smformer(preset, dir, opts),
             Case::Onnx { .. } => network::onnx(dir, opts),
+            Case::TrainStep { preset, .. } => train::train_step(preset, dir, opts),
             other => cost::build(other, dir, opts),
         }
     }
+}
+
+/// The worker's parameters of a whole-network case: the preset's reference config and the crop.
+fn network_params(preset: &str, h: i64, w: i64) -> Option<Value> {
+    let cfg = smf_stereo::StereoConfig::preset(preset).ok()?;
+    let config = smf_stereo::reference::config_value(&cfg).ok()?;
+    Some(serde_json::json!({"config": config, "h": h, "w": w}))
 }
 
 /// The tensors of `dir/<file>.safetensors` by name.
