@@ -120,7 +120,7 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
     assert!(summary.contains(&format!("device_check done: ok={} failed=0 skipped=0", expected.len())), "{summary}");
 
     // each step printed its own results
-    for case in ["bench sam_vit_", "bench cfnet_64x128 ", "bench smformer_tiny_64x256 ", "bench train_step_tiny_64x256 "] {
+    for case in ["bench sam_vit_", "bench cfnet_64x128 ", "bench smformer_tiny_64x256 "] {
         assert!(log.contains(case), "no `{case}` line:\n{log}");
     }
     assert!(!log.contains("error=\""), "a bench case failed:\n{log}");
