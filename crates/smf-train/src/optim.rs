@@ -209,6 +209,7 @@ impl AdamW {
         Ok(())
     }
 }
+
 /// The optimiser a run of `cfg` trains `net` with: `cfg.optim`, one group per `group_lr_mult`
 /// entry (the network's parameter groups), over its trainable variables.
 pub fn for_network(cfg: &crate::TrainConfig, net: &crate::network::TrainNet) -> Result<AdamW> {
@@ -220,4 +221,3 @@ pub fn for_network(cfg: &crate::TrainConfig, net: &crate::network::TrainNet) -> 
         .collect();
     AdamW::new(cfg.optim.clone(), groups, net.trainable())
 }
-

@@ -12,10 +12,10 @@ use rand::SeedableRng;
 use smf_core::{Error, Result};
 use smf_losses::KeyQueue;
 use smf_stereo::StereoConfig;
-use std::path::Path;
 use smf_train::network::TrainNet;
 use smf_train::steps::{self_supervised, Pair};
 use smf_train::{AdamW, TrainConfig};
+use std::path::Path;
 use tch::Tensor;
 
 /// The terms both sides report, in order.
@@ -29,8 +29,8 @@ pub(super) fn train_step(preset: &str, dir: &Path, opts: &BenchOptions) -> Resul
     net.ema.copy_from_online()?;
     let main_job = TrainConfig::load(None)?;
     let mut opt: AdamW = smf_train::optim::for_network(&main_job, &net)?;
-    let (losses, lr) = (main_job.losses.clone(), main_job.finetune.as_ref().map_or(5e-4, |f| f.schedule.lr));
-    let bn_train = main_job.finetune.as_ref().is_none_or(|f| f.batchnorm.is_batch());
+    let fine = main_job.finetune.as_ref().ok_or_else(|| Error::invalid("configs/train/default.toml", "the main job has no [finetune] stage"))?;
+    let (losses, lr, bn_train) = (main_job.losses.clone(), fine.schedule.lr, fine.batchnorm.is_batch());
     let mut queue = KeyQueue::new(losses.contrastive.queue_size, net.contrastive_dim(), opts.device)?;
     queue.enqueue(&Tensor::randn([losses.contrastive.queue_size as i64, net.contrastive_dim()], (tch::Kind::Float, opts.device)))?;
     let mut inputs = read_tensors(dir, "inputs")?;
