@@ -3,6 +3,8 @@
 //! range d = 0 … D−1 (the fused low-resolution volumes) or at per-pixel integer hypotheses d_k(x,y)
 //! (the cascade), plus the hypotheses themselves as one extra channel.
 
+mod gwc_kernel;
+
 use smf_core::{Error, Result};
 use tch::{Kind, Tensor};
 
@@ -86,11 +88,12 @@ fn valid_mask(depth: i64, w: i64, kind: Kind, device: tch::Device) -> Result<Ten
 
 /// `build_gwc_volume`: `[B, C, H, W]` pair → `[B, G, D, H, W]`; columns x < d stay 0.
 ///
-/// Without autograd, one plane per disparity as in CFNet's loop, but each product lands in one
-/// reused scratch buffer and each group mean is written straight into the volume (no per-plane
-/// allocation or copy). Under autograd (or [`functional`]) a few
-/// whole-volume ops instead (the left-padded right view unfolded over the disparities); the same
-/// products and group means either way.
+/// Without autograd, on float32 CPU features, one pass of a kernel that keeps each group's rows in
+/// cache over all planes (`gwc_kernel`); on other devices and kinds one plane per disparity as in
+/// CFNet's loop, each product in one reused scratch buffer and each group mean written straight
+/// into the volume. Under autograd (or [`functional`]) a few whole-volume ops instead (the
+/// left-padded right view unfolded over the disparities). The same products and group means, so
+/// the same volume, each way.
 pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Tensor> {
     check_groups(left, right, groups)?;
     if tracked(&[left, right]) || left.dim() != 4 {
@@ -98,6 +101,14 @@ pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Res
         let mean = grouped(&prod, groups)?.f_mean_dim(2, false, Kind::Float)?; // [B, G, H, D, W]
         return Ok(mean.f_flip([3])?.permute([0, 1, 3, 2, 4]));
     }
+    match gwc_kernel::gwc_volume(left, right, depth, groups)? {
+        Some(vol) => Ok(vol),
+        None => gwc_planes(left, right, depth, groups),
+    }
+}
+
+/// CFNet's per-plane loop without per-plane allocations: `[B, C, H, W]` pair → `[B, G, D, H, W]`.
+fn gwc_planes(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Tensor> {
     let s = left.size();
     let ([b, c, h, w], opts) = ([s[0], s[1], s[2], s[3]], (left.kind(), left.device()));
     // float32 like the whole-volume path's mean, also for bf16 features under autocast
@@ -248,6 +259,26 @@ mod tests {
                 assert_eq!(unmatched.abs().max().double_value(&[]), 0.0, "depth {depth}");
             }
         }
+    }
+
+    #[test]
+    fn the_cpu_kernel_equals_the_per_plane_loop_to_the_bit() {
+        tch::manual_seed(3);
+        let opts = (Kind::Float, Device::Cpu);
+        // (batch, channels, groups, height, width, depth): 4, 3, 2 and 1 channels per group, depth
+        // beyond the width, a width of 1, widths past ATen's 32-column vector blocks
+        for (b, c, g, h, w, depth) in [(2, 16, 4, 5, 37, 9), (1, 160, 40, 6, 156, 24), (1, 6, 2, 3, 10, 12), (3, 12, 6, 2, 1, 2), (1, 5, 5, 4, 70, 3)] {
+            let (l, r) = (Tensor::randn([b, c, h, w], opts), Tensor::randn([b, c, h, w], opts));
+            let kernel = gwc_kernel::gwc_volume(&l, &r, depth, g).unwrap().expect("float32 CPU features take the kernel");
+            let planes = gwc_planes(&l, &r, depth, g).unwrap();
+            assert_eq!(kernel.size(), [b, g, depth, h, w]);
+            assert!(kernel.equal(&planes), "{:?}", (b, c, g, h, w, depth));
+        }
+        // non-contiguous features, other kinds and groups of over 4 channels go to the loop
+        let l = Tensor::randn([1, 8, 4, 6], opts);
+        assert!(gwc_kernel::gwc_volume(&l.transpose(2, 3), &l.transpose(2, 3), 2, 2).unwrap().is_none());
+        assert!(gwc_kernel::gwc_volume(&l, &l, 2, 1).unwrap().is_none());
+        assert!(gwc_kernel::gwc_volume(&l.to_kind(Kind::Double), &l.to_kind(Kind::Double), 2, 2).unwrap().is_none());
     }
 
     #[test]
