@@ -6,6 +6,7 @@
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use smf_stereo::predictor::to_vec;
 use smf_stereo::{rgb_tensor, Error, Predictor, RgbElement, Tensor};
 use std::sync::Mutex;
 
@@ -119,12 +120,11 @@ impl PyPredictor {
     /// The disparity (and confidence) as row-major vectors; runs without the GIL.
     fn run(&self, l: &Tensor, r: &Tensor, confidence: bool, left_right: bool) -> Result<(Vec<f32>, Option<Vec<f32>>), Error> {
         let p = self.inner.lock().map_err(|_| Error::invalid("predictor", "failed in another thread"))?;
-        let flat = |t: &Tensor| -> Result<Vec<f32>, Error> { Ok(Vec::try_from(t.f_flatten(0, -1)?.to_device(smf_stereo::Device::Cpu))?) };
         if confidence {
             let (d, c) = p.predict_with_confidence(l, r, left_right)?;
-            Ok((flat(&d)?, Some(flat(&c)?)))
+            Ok((to_vec(&d)?, Some(to_vec(&c)?)))
         } else {
-            Ok((flat(&p.predict(l, r)?)?, None))
+            Ok((to_vec(&p.predict(l, r)?)?, None))
         }
     }
 }

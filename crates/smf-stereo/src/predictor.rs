@@ -96,8 +96,8 @@ pub fn rgb_tensor<T: RgbElement>(what: &str, buf: &[T], width: usize, height: us
     Ok(if T::SCALE == 1.0 { t.f_contiguous()? } else { t / T::SCALE })
 }
 
-/// A `[B, H, W]` (B = 1) map as a row-major vector on the CPU.
-fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+/// A `[B, H, W]` (B = 1) map (a disparity, a confidence) as a row-major vector on the CPU.
+pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
     Ok(Vec::try_from(t.f_flatten(0, -1)?.to_device(Device::Cpu))?)
 }
 

@@ -21,20 +21,25 @@ pub const IO_FILE: &str = "io.safetensors";
 /// from the reference's random weights). Errors for a config without a VFM (CFNet's baseline has
 /// its own re-creation, `scripts/stereo_cfnet_names.py`).
 pub fn reference_config(cfg: &StereoConfig) -> Result<StereoConfig> {
+    backbone_preset(cfg)?;
     let mut cfg = cfg.clone();
-    match cfg.backbone.as_mut() {
-        Some(b) => b.checkpoint = None,
-        None => return Err(Error::invalid(format!("config {:?}", cfg.name), "the SMFormer reference needs a [backbone]")),
+    if let Some(b) = cfg.backbone.as_mut() {
+        b.checkpoint = None;
     }
     Ok(cfg)
+}
+
+/// The backbone preset of `cfg`; a config without a VFM has no SMFormer reference.
+fn backbone_preset(cfg: &StereoConfig) -> Result<&str> {
+    let none = || Error::invalid(format!("config {:?}", cfg.name), "the SMFormer reference needs a [backbone]");
+    cfg.backbone.as_ref().map(|b| b.preset.as_str()).ok_or_else(none)
 }
 
 /// `{"stereo": cfg, "vfm": <its backbone preset's encoder config>}`, what `smformer_ref.py --config`
 /// reads (and the bench worker's `smformer` case gets as `config`).
 pub fn config_value(cfg: &StereoConfig) -> Result<serde_json::Value> {
     let cfg = reference_config(cfg)?;
-    let preset = &cfg.backbone.as_ref().expect("checked").preset;
-    let vfm = smf_vfm::VfmConfig::preset(preset)?.encoder;
+    let vfm = smf_vfm::VfmConfig::preset(backbone_preset(&cfg)?)?.encoder;
     Ok(serde_json::json!({ "stereo": cfg, "vfm": vfm }))
 }
 
@@ -68,8 +73,7 @@ pub fn load(vs: &VarStore, cfg: &StereoConfig, stereo: &Path, vfm: &Path, tweak:
 /// Load the reference's weights into `model`, already built in `vs` (e.g. a training network's
 /// query store): the VFM strictly from `vfm`, everything else strictly from `stereo`.
 pub fn load_weights(vs: &VarStore, model: &SmFormer, stereo: &Path, vfm: &Path) -> Result<()> {
-    let preset = &model.config().backbone.as_ref().ok_or_else(|| Error::invalid(format!("config {:?}", model.config().name), "the SMFormer reference needs a [backbone]"))?.preset;
-    let vfm_cfg = smf_vfm::VfmConfig::preset(preset)?;
+    let vfm_cfg = smf_vfm::VfmConfig::preset(backbone_preset(model.config())?)?;
     let prefix = model.backbone.as_ref().map_or(BACKBONE_PREFIX, |b| b.var_prefix());
     smf_vfm::load_pretrained(vs, prefix, vfm, &vfm_cfg)?;
     Checkpoint::open(stereo)?.load_into_except(vs, |k| k.starts_with(&format!("{BACKBONE_PREFIX}.")))?;
