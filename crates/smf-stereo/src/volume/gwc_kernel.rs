@@ -4,8 +4,9 @@
 //! in channel order, the sum divided by the group size: no fused multiply-add), so the volume is
 //! the same to the bit. That holds for groups of up to 4 channels (CFNet's 1/8 volume: 160
 //! channels in 40 groups): over 5 or more, ATen's reduction sums some columns with 4 interleaved
-//! accumulators, so wider groups keep the per-plane loop. The features of one group and row stay in L1 across all D planes, and the
-//! volume is written once; the groups are split over `tch::get_num_threads()` threads.
+//! accumulators, so wider groups keep the per-plane loop. The features of one group and row stay
+//! in L1 across all D planes, and the volume is written once; the groups are split over
+//! `tch::get_num_threads()` threads (plain slices: no tensor crosses a thread).
 
 use tch::{Device, Kind, Tensor};
 
@@ -39,20 +40,7 @@ pub(super) fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64)
             std::slice::from_raw_parts_mut(vol.data_ptr() as *mut f32, numel(&vol)),
         )
     };
-    let plane = dims.depth * dims.h * dims.w;
-    let threads = (tch::get_num_threads().max(1) as usize).min(units);
-    let per_thread = units.div_ceil(threads);
-    std::thread::scope(|scope| {
-        for (chunk, outs) in out.chunks_mut(per_thread * plane).enumerate() {
-            scope.spawn(move || {
-                for (i, unit) in outs.chunks_mut(plane).enumerate() {
-                    let u = chunk * per_thread + i;
-                    let (b, g) = (u / groups as usize, u % groups as usize);
-                    dims.unit(l, r, b, g, unit);
-                }
-            });
-        }
-    });
+    dims.fill(l, r, groups as usize, out);
     Ok(Some(vol))
 }
 
@@ -67,6 +55,30 @@ struct Dims {
 }
 
 impl Dims {
+    /// Every `[D, H, W]` block of `out` (batch-major, then group), split over the intra-op
+    /// threads; the calling thread takes the first share.
+    fn fill(&self, l: &[f32], r: &[f32], groups: usize, out: &mut [f32]) {
+        let plane = self.depth * self.h * self.w;
+        let units = out.len() / plane;
+        let per_thread = units.div_ceil((tch::get_num_threads().max(1) as usize).min(units));
+        let work = move |chunk: usize, outs: &mut [f32]| {
+            for (i, block) in outs.chunks_mut(plane).enumerate() {
+                let u = chunk * per_thread + i;
+                self.unit(l, r, u / groups, u % groups, block);
+            }
+        };
+        std::thread::scope(|scope| {
+            let mut shares = out.chunks_mut(per_thread * plane).enumerate();
+            let first = shares.next();
+            for (chunk, outs) in shares {
+                scope.spawn(move || work(chunk, outs));
+            }
+            if let Some((chunk, outs)) = first {
+                work(chunk, outs);
+            }
+        });
+    }
+
     /// Row `y` of each channel of group `g` of batch item `b`.
     fn rows<'a>(&self, t: &'a [f32], b: usize, g: usize, y: usize) -> Vec<&'a [f32]> {
         let first = b * self.c + g * self.per_group;
