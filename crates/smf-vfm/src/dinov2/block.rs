@@ -33,30 +33,18 @@ impl Dinov2Block {
     }
 }
 
-/// `ls(x)`, in place when no autograd graph is recorded (the same values, one buffer fewer).
 fn scaled(x: Tensor, ls: &Option<LayerScale>) -> Tensor {
     match ls {
-        Some(ls) => ls.scale(x),
+        Some(ls) => x.apply(ls),
         None => x,
-    }
-}
-
-/// `x + branch`; without a graph the sum lands in `branch`'s buffer (`x` may be a tapped output,
-/// so it is never written).
-fn residual(x: &Tensor, branch: Tensor) -> Tensor {
-    if x.requires_grad() || branch.requires_grad() {
-        x + branch
-    } else {
-        let mut sum = branch;
-        let _ = sum.g_add_(x);
-        sum
     }
 }
 
 impl nn::Module for Dinov2Block {
     /// `[B, N, C]` → `[B, N, C]`.
     fn forward(&self, x: &Tensor) -> Tensor {
-        let x = residual(x, scaled(x.apply(&self.norm1).apply(&self.attn), &self.ls1));
-        residual(&x, scaled(x.apply(&self.norm2).apply(&self.mlp), &self.ls2))
+        let x = x + scaled(x.apply(&self.norm1).apply(&self.attn), &self.ls1);
+        let m = scaled(x.apply(&self.norm2).apply(&self.mlp), &self.ls2);
+        x + m
     }
 }

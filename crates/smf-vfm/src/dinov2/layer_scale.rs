@@ -15,20 +15,6 @@ impl LayerScale {
     }
 }
 
-impl LayerScale {
-    /// `x · gamma`, written into `x` (a fresh branch output) when `x` is outside any autograd
-    /// graph; a trainable `gamma` still gets its gradient (autograd keeps the original `x`).
-    pub fn scale(&self, x: Tensor) -> Tensor {
-        if x.requires_grad() {
-            x * &self.gamma
-        } else {
-            let mut x = x;
-            let _ = x.g_mul_(&self.gamma);
-            x
-        }
-    }
-}
-
 impl nn::Module for LayerScale {
     fn forward(&self, x: &Tensor) -> Tensor {
         x * &self.gamma

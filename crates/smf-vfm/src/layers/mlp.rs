@@ -22,9 +22,6 @@ impl Mlp {
 
 impl nn::Module for Mlp {
     fn forward(&self, x: &Tensor) -> Tensor {
-        let mut h = x.apply(&self.fc1);
-        // in place when no autograd graph is recorded: the same values, one hidden-size buffer fewer
-        let h = if h.requires_grad() { h.gelu("none") } else { h.gelu_("none") };
-        h.apply(&self.fc2)
+        x.apply(&self.fc1).gelu("none").apply(&self.fc2)
     }
 }
