@@ -15,29 +15,34 @@ use smf_core::Result;
 /// Channels per group up to which the kernel's channel-order sum is ATen's.
 const MAX_PER_GROUP: i64 = 4;
 
-/// The volume `[B, G, D, H, W]` when this kernel applies (float32 contiguous CPU features, at
-/// most [`MAX_PER_GROUP`] channels per group; no autograd: the caller checks that), else `None`.
+/// The volume `[B, G, D, H, W]` when this kernel applies (float32 contiguous CPU features, 1 to
+/// [`MAX_PER_GROUP`] channels per group, at least one plane), else `None`. The caller has checked
+/// the pair (`check_groups`: equal shapes, channels divisible by `groups` ≥ 1) and that no autograd
+/// graph is recorded.
 pub(super) fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Option<Tensor>> {
     let applies = |t: &Tensor| t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous() && t.dim() == 4;
-    if !applies(left) || !applies(right) || depth < 1 || groups < 1 || left.size()[1] < groups || left.size()[1] > MAX_PER_GROUP * groups {
+    if !applies(left) || !applies(right) || depth < 1 {
         return Ok(None);
     }
     let s = left.size();
-    let dims = Dims { c: s[1] as usize, h: s[2] as usize, w: s[3] as usize, depth: depth as usize, per_group: (s[1] / groups) as usize };
+    let per_group = s[1] / groups;
+    if !(1..=MAX_PER_GROUP).contains(&per_group) {
+        return Ok(None);
+    }
+    let dims = Dims { c: s[1] as usize, h: s[2] as usize, w: s[3] as usize, depth: depth as usize, per_group: per_group as usize };
     let vol = Tensor::f_empty([s[0], groups, depth, s[2], s[3]], (Kind::Float, Device::Cpu))?;
     let units = (s[0] * groups) as usize;
     if units == 0 || dims.h * dims.w == 0 {
         return Ok(Some(vol));
     }
-    let numel = |t: &Tensor| t.numel();
     // SAFETY: both features are contiguous float32 CPU tensors borrowed for the whole call, and
     // `vol` is a fresh contiguous float32 tensor no one else refers to; the slices cover exactly
     // their elements and die with this function.
     let (l, r, out) = unsafe {
         (
-            std::slice::from_raw_parts(left.data_ptr() as *const f32, numel(left)),
-            std::slice::from_raw_parts(right.data_ptr() as *const f32, numel(right)),
-            std::slice::from_raw_parts_mut(vol.data_ptr() as *mut f32, numel(&vol)),
+            std::slice::from_raw_parts(left.data_ptr() as *const f32, left.numel()),
+            std::slice::from_raw_parts(right.data_ptr() as *const f32, right.numel()),
+            std::slice::from_raw_parts_mut(vol.data_ptr() as *mut f32, vol.numel()),
         )
     };
     dims.fill(l, r, groups as usize, out);
