@@ -278,6 +278,10 @@ mod tests {
         let l = Tensor::randn([1, 8, 4, 6], opts);
         assert!(gwc_kernel::gwc_volume(&l.transpose(2, 3), &l.transpose(2, 3), 2, 2).unwrap().is_none());
         assert!(gwc_kernel::gwc_volume(&l, &l, 2, 1).unwrap().is_none());
+        // a pair the kernel must never see is an error before it: sizes differ, groups do not divide
+        let err = gwc_volume(&l, &Tensor::randn([1, 8, 4, 5], opts), 2, 2).unwrap_err().to_string();
+        assert!(err.contains("equal shapes"), "{err}");
+        assert!(gwc_volume(&l, &l, 2, 3).unwrap_err().to_string().contains("divisible by 3"));
         assert!(gwc_kernel::gwc_volume(&l.to_kind(Kind::Double), &l.to_kind(Kind::Double), 2, 2).unwrap().is_none());
     }
 
