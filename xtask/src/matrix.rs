@@ -1,0 +1,150 @@
+//! `cargo xtask test --matrix`: the numerical tests again under each of ATen's CPU kernel sets
+//! (`ATEN_CPU_CAPABILITY=default`, `avx2` and, where the CPU has it, `avx512`) and at 1 and 2
+//! intra-op threads, so that a result which holds only for the kernels and thread count of the
+//! machine it was written on is caught here. `cargo xtask test` runs the cheap part of it (the
+//! tests most sensitive to summation order, in the cells the plain run did not cover).
+
+use anyhow::{bail, Result};
+use std::process::Command;
+
+/// The tests that compare numbers against a reference or across processes, as `cargo test`
+/// arguments: encoder and loss parity, CFNet's official layout, the whole network against its
+/// PyTorch re-creation, the predictor, CLI against library, export round trips.
+const NUMERICAL: [(&str, &str); 10] = [
+    ("smf-vfm", "parity"),
+    ("smf-losses", "parity"),
+    ("smf-stereo", "cfnet_official"),
+    ("smf-stereo", "smformer_reference"),
+    ("smf-stereo", "predictor_tiny"),
+    ("smf-stereo", "predictor_sam_vit_b"),
+    ("smf-cli", "infer"),
+    ("smf-cli", "eval"),
+    ("smf-cli", "export"),
+    ("smf-train", "resume"),
+];
+
+/// The part `cargo xtask test` runs every time: the three tests that earlier machines showed to
+/// depend on kernels and threads (CFNet's cascade, the predictor, CLI against library).
+const CHEAP: [(&str, &str); 3] = [("smf-stereo", "cfnet_official"), ("smf-stereo", "predictor_tiny"), ("smf-cli", "infer")];
+
+/// One cell of the matrix: ATen's kernel set and the intra-op thread count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cell {
+    pub capability: &'static str,
+    pub threads: u32,
+}
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ATEN_CPU_CAPABILITY={} OMP_NUM_THREADS={}", self.capability, self.threads)
+    }
+}
+
+/// Whether the CPU whose `/proc/cpuinfo` flags line is `flags` runs ATen's AVX-512 kernels
+/// (which need the F, BW, VL and DQ subsets).
+pub fn has_avx512(flags: &str) -> bool {
+    let have: Vec<&str> = flags.split_whitespace().collect();
+    ["avx512f", "avx512bw", "avx512vl", "avx512dq"].iter().all(|f| have.contains(f))
+}
+
+/// This machine's CPU flags (empty where /proc/cpuinfo cannot be read).
+fn cpu_flags() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    info.lines().find(|l| l.starts_with("flags")).and_then(|l| l.split_once(':')).map(|(_, f)| f.to_string()).unwrap_or_default()
+}
+
+/// Every cell of the full matrix on a CPU with `flags`.
+pub fn full(flags: &str) -> Vec<Cell> {
+    let mut caps = vec!["default", "avx2"];
+    if has_avx512(flags) {
+        caps.push("avx512");
+    }
+    caps.iter().flat_map(|&capability| [1, 2].map(|threads| Cell { capability, threads })).collect()
+}
+
+/// The cells of the cheap part: the full matrix without the cell a plain `cargo test` runs in
+/// (the CPU's best kernels at `plain_threads`), and without the middle capability's 2-thread
+/// cell on an AVX-512 CPU (its 1-thread cell and the other capabilities bracket it).
+pub fn cheap(flags: &str, plain_threads: u32) -> Vec<Cell> {
+    let cells = full(flags);
+    let best = cells.last().map(|c| c.capability).unwrap_or("default");
+    cells
+        .into_iter()
+        .filter(|c| !(c.capability == best && c.threads == plain_threads))
+        .filter(|c| !(best == "avx512" && c.capability == "avx2" && c.threads == 2))
+        .collect()
+}
+
+/// The thread count a plain `cargo test` gets: `OMP_NUM_THREADS` when set, else the core count.
+fn plain_threads() -> u32 {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get() as u32);
+    std::env::var("OMP_NUM_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or(cores)
+}
+
+/// Run `tests` in every cell; the failures are listed together at the end.
+fn run_cells(cells: &[Cell], tests: &[(&str, &str)], python: bool) -> Result<()> {
+    let mut failed = Vec::new();
+    for cell in cells {
+        println!("matrix: {cell}");
+        for (package, target) in tests {
+            let mut cmd = crate::cargo();
+            cmd.args(["test", "--release", "-q", "-p", package, "--test", target]);
+            if !status(cell, &mut cmd) {
+                failed.push(format!("{cell}: cargo test -p {package} --test {target}"));
+            }
+        }
+        if python {
+            let mut cmd = Command::new(crate::setup::venv_python());
+            cmd.args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "python/tests"]).current_dir(crate::root());
+            if !status(cell, &mut cmd) {
+                failed.push(format!("{cell}: pytest python/tests"));
+            }
+        }
+    }
+    if !failed.is_empty() {
+        bail!("{} matrix run(s) failed:\n  {}", failed.len(), failed.join("\n  "));
+    }
+    println!("matrix: {} cell(s) x {} test target(s) passed", cells.len(), tests.len() + usize::from(python));
+    Ok(())
+}
+
+fn status(cell: &Cell, cmd: &mut Command) -> bool {
+    cmd.env("ATEN_CPU_CAPABILITY", cell.capability).env("OMP_NUM_THREADS", cell.threads.to_string());
+    cmd.status().is_ok_and(|s| s.success())
+}
+
+/// `cargo xtask test --matrix`: every numerical test and the Python package's tests in every cell.
+pub fn run_full() -> Result<()> {
+    run_cells(&full(&cpu_flags()), &NUMERICAL, true)
+}
+
+/// The cheap part `cargo xtask test` runs after the plain suite.
+pub fn run_cheap() -> Result<()> {
+    run_cells(&cheap(&cpu_flags(), plain_threads()), &CHEAP, false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const AVX2: &str = "fpu sse sse2 avx avx2 fma";
+    const AVX512: &str = "fpu sse avx avx2 avx512f avx512dq avx512cd avx512bw avx512vl avx512_bf16";
+
+    #[test]
+    fn the_avx512_cells_exist_only_where_the_cpu_has_the_four_subsets() {
+        assert!(!has_avx512(AVX2));
+        assert!(has_avx512(AVX512));
+        assert!(!has_avx512("avx512f avx512bw avx512vl"), "no DQ: ATen stays on AVX2");
+        assert_eq!(full(AVX2).len(), 4);
+        assert_eq!(full(AVX512).len(), 6);
+        assert!(full(AVX512).contains(&Cell { capability: "avx512", threads: 1 }));
+    }
+
+    #[test]
+    fn the_cheap_part_leaves_out_the_plain_runs_cell() {
+        let c = |capability, threads| Cell { capability, threads };
+        assert_eq!(cheap(AVX2, 2), vec![c("default", 1), c("default", 2), c("avx2", 1)]);
+        assert_eq!(cheap(AVX512, 2), vec![c("default", 1), c("default", 2), c("avx2", 1), c("avx512", 1)]);
+        assert_eq!(cheap(AVX2, 1), vec![c("default", 1), c("default", 2), c("avx2", 2)]);
+    }
+}
