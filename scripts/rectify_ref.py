@@ -5,7 +5,8 @@ model, alpha = -1/0/0.3/0.5/1, and a vertical rig) prints the inputs and
 cv2.stereoRectify(..., flags=CALIB_ZERO_DISPARITY, alpha)'s R1 R2 P1 P2 Q and ROIs as JSON, and
 writes cv2.initUndistortRectifyMap's CV_32FC1 maps as OUT_DIR/case<i>_<cam>_<x|y>.npy.
 Also writes case 0 as the calibration files smf reads: OpenCV FileStorage YAML and XML
-(opencv.yml, opencv.xml), a ROS camera_info pair (ros_left.yaml, ros_right.yaml) and a
+(opencv.yml, opencv.xml; and numpy_<key>_<rows>x<cols>.yml/.xml with the image size written as
+a numpy array, an !!opencv-matrix, under imageSize, image_size or size), a ROS camera_info pair (ros_left.yaml, ros_right.yaml) and a
 KITTI calib_cam_to_cam.txt whose cameras 02/03 form the rig (kitti_cam_to_cam.txt)."""
 import json, os, sys
 import numpy as np
@@ -51,15 +52,27 @@ for i, (name, c, alpha) in enumerate(cases):
 
 # case 0 as the calibration files people have
 c = cases[0][1]
-for ext in ("yml", "xml"):
-    fs = cv2.FileStorage(os.path.join(out, f"opencv.{ext}"), cv2.FILE_STORAGE_WRITE)
+def write_opencv(path, size_key=None, size_shape=None):
+    """stereoCalibrate's output as cv2.FileStorage writes it; the image size as a [w, h] sequence,
+    or (size_shape) as a numpy array, which FileStorage stores as an !!opencv-matrix."""
+    fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE)
     for k in ("K1", "D1", "K2", "D2", "R", "T"):
         fs.write(k, c[k].reshape(1, -1) if k.startswith("D") else c[k].reshape(3, -1))
-    fs.startWriteStruct("imageSize", cv2.FileNode_SEQ | cv2.FileNode_FLOW)
-    fs.write("", W)
-    fs.write("", H)
-    fs.endWriteStruct()
+    if size_shape is None:
+        fs.startWriteStruct("imageSize", cv2.FileNode_SEQ | cv2.FileNode_FLOW)
+        fs.write("", W)
+        fs.write("", H)
+        fs.endWriteStruct()
+    else:
+        fs.write(size_key, np.array([W, H], dtype=np.int32).reshape(size_shape))
     fs.release()
+
+
+for ext in ("yml", "xml"):
+    write_opencv(os.path.join(out, f"opencv.{ext}"))
+    for key in ("imageSize", "image_size", "size"):
+        for shape in ((1, 2), (2, 1)):
+            write_opencv(os.path.join(out, f"numpy_{key}_{shape[0]}x{shape[1]}.{ext}"), key, shape)
 
 r0 = res["cases"][0]
 mat = lambda a: "[" + ", ".join(repr(float(v)) for v in np.asarray(a).ravel()) + "]"

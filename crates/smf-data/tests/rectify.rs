@@ -154,6 +154,55 @@ fn opencv_yaml_xml_ros_and_kitti_files_read_back_the_same_rig() {
     check_against(&r, case, "ROS pair");
 }
 
+/// The image size as cv2.FileStorage writes a numpy array (a 1×2 or 2×1 `!!opencv-matrix`),
+/// under every key OpenCV code uses for it.
+#[test]
+fn opencv_files_with_the_image_size_written_from_numpy_read_back_the_same_rig() {
+    let (dir, json) = reference();
+    let want = rig(&json["cases"][0], json);
+    for key in ["imageSize", "image_size", "size"] {
+        for shape in ["1x2", "2x1"] {
+            for ext in ["yml", "xml"] {
+                let f = format!("numpy_{key}_{shape}.{ext}");
+                let text = std::fs::read_to_string(dir.path().join(&f)).unwrap();
+                assert!(text.contains("opencv-matrix") && text.contains(key), "{f} is not the numpy form:\n{text}");
+                let got = rectify::read_rig(&dir.path().join(&f), None, KittiCams::default()).unwrap_or_else(|e| panic!("{f}: {e}"));
+                assert_same_rig(&got, &want, 1e-15, &f);
+            }
+        }
+    }
+    let bad = tempfile::tempdir().unwrap();
+    let p = bad.path().join("size_3x1.yml");
+    let text = std::fs::read_to_string(dir.path().join("numpy_size_2x1.yml")).unwrap();
+    std::fs::write(&p, edit(&edit(&text, "rows: 2", "rows: 3"), "[ 160, 120 ]", "[ 160, 120, 1 ]")).unwrap();
+    let err = read_err(&p, None, "02,03");
+    assert!(err.contains("size_3x1.yml") && err.contains("key size: expected a 1x2 or 2x1 matrix"), "{err}");
+}
+
+/// A zero, reflecting, scaled or slightly skewed `R` is refused by the reader and by
+/// `stereo_rectify`; a rotation within the tolerance is accepted.
+#[test]
+fn a_calibration_whose_r_is_not_a_rotation_is_refused() {
+    let (dir, json) = reference();
+    let good = rig(&json["cases"][0], json);
+    let diag = |a: f64, b: f64, c: f64| [[a, 0.0, 0.0], [0.0, b, 0.0], [0.0, 0.0, c]];
+    let mut skewed = rectify::linalg::IDENTITY;
+    skewed[0][1] = 1e-5;
+    for r in [[[0.0; 3]; 3], diag(1.0, 1.0, -1.0), diag(2.0, 1.0, 1.0), diag(-1.0, -1.0, -1.0), skewed] {
+        let err = rectify::stereo_rectify(&StereoCalibration { r, ..good.clone() }, None).unwrap_err().to_string();
+        assert!(err.contains("is not a rotation") && err.contains(&good.source), "{r:?}: {err}");
+    }
+    let mut near = rectify::linalg::IDENTITY;
+    near[0][1] = 1e-7;
+    assert!(rectify::stereo_rectify(&StereoCalibration { r: near, t: [-0.12, 0.0, 0.0], ..good.clone() }, None).is_ok());
+    let bad = tempfile::tempdir().unwrap();
+    let p = bad.path().join("scaled_r.yml");
+    let text = std::fs::read_to_string(dir.path().join("opencv.yml")).unwrap();
+    std::fs::write(&p, edit(&text, "data: [ 0.99938632875451261,", "data: [ 1.99938632875451261,")).unwrap();
+    let err = read_err(&p, None, "02,03");
+    assert!(err.contains("scaled_r.yml") && err.contains("is not a rotation"), "{err}");
+}
+
 #[test]
 fn a_middlebury_calib_txt_is_already_rectified_and_is_carried_over() {
     let path = common::motorcycle_dir().join("calib.txt");
@@ -187,7 +236,7 @@ fn bad_calibration_files_are_refused_naming_the_file_and_the_key() {
         ("no_t.yml", edit(&read("opencv.yml"), "T: !!opencv-matrix", "Tx: !!opencv-matrix"), "missing key T"),
         ("k1_shape.yml", edit(&read("opencv.yml"), "rows: 3", "rows: 2"), "K1"),
         ("skew.yml", edit(&read("opencv.yml"), "data: [ 150., 0., 79.", "data: [ 150., 0.5, 79."), "key K1: a skewed camera matrix"),
-        ("no_size.yml", edit(&read("opencv.yml"), "imageSize:", "size:"), "imageSize"),
+        ("no_size.yml", edit(&read("opencv.yml"), "imageSize:", "imgSize:"), "imageSize"),
         ("no_d1.xml", edit(&read("opencv.xml"), "<D1 type_id", "<E1 type_id").replace("</D1>", "</E1>"), "missing key D1"),
         ("bad_number.xml", edit(&read("opencv.xml"), "150.", "15o."), "K1.data"),
         ("kitti_short.txt", edit(&read("kitti_cam_to_cam.txt"), "K_03: ", "K_03: 1 "), "K_03"),

@@ -162,6 +162,7 @@ fn projection(f: f64, c: (f64, f64), tx: f64) -> [[f64; 4]; 3] {
 /// size. Rigs whose baseline is mostly vertical are refused, as are a zero baseline and a
 /// "right" camera that sits to the left of the first.
 pub fn stereo_rectify(c: &StereoCalibration, alpha: Option<f64>) -> Result<Rectification> {
+    c.check_rotation()?;
     if norm(&c.t) == 0.0 || !c.t.iter().all(|v| v.is_finite()) {
         return Err(c.error(format!("translation T = {:?} gives no baseline", c.t)));
     }

@@ -42,15 +42,22 @@ pub fn norm(v: &Vec3) -> f64 {
 
 /// `a⁻¹` by the adjugate; `None` when `a` is singular.
 pub fn inverse(a: &Mat3) -> Option<Mat3> {
-    let c = |i: usize, j: usize| {
-        let (r0, r1, c0, c1) = ((i + 1) % 3, (i + 2) % 3, (j + 1) % 3, (j + 2) % 3);
-        a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0]
-    };
-    let det = a[0][0] * c(0, 0) + a[0][1] * c(0, 1) + a[0][2] * c(0, 2);
-    if det == 0.0 || !det.is_finite() {
+    let d = det(a);
+    if d == 0.0 || !d.is_finite() {
         return None;
     }
-    Some([0, 1, 2].map(|i| [0, 1, 2].map(|j| c(j, i) / det)))
+    Some([0, 1, 2].map(|i| [0, 1, 2].map(|j| cofactor(a, j, i) / d)))
+}
+
+/// The cofactor of entry `(i, j)`.
+fn cofactor(a: &Mat3, i: usize, j: usize) -> f64 {
+    let (r0, r1, c0, c1) = ((i + 1) % 3, (i + 2) % 3, (j + 1) % 3, (j + 2) % 3);
+    a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0]
+}
+
+/// The determinant.
+pub fn det(a: &Mat3) -> f64 {
+    a[0][0] * cofactor(a, 0, 0) + a[0][1] * cofactor(a, 0, 1) + a[0][2] * cofactor(a, 0, 2)
 }
 
 /// Rotation vector → matrix, as `cv::Rodrigues`: `R = cos θ·I + (1 − cos θ)·r̂r̂ᵀ + sin θ·[r̂]×`.

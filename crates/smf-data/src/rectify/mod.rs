@@ -84,6 +84,26 @@ impl StereoCalibration {
         smf_core::Error::invalid(self.source.clone(), message)
     }
 
+    /// Check that `r` is a rotation: orthonormal (`RᵀR = I` within [`Self::ROTATION_TOLERANCE`])
+    /// with determinant +1. A zero, scaled or reflecting matrix rectifies to empty or mirrored
+    /// views, so every rig is checked when it is read and again before it is rectified.
+    pub fn check_rotation(&self) -> smf_core::Result<()> {
+        let r = &self.r;
+        let rtr = linalg::mul(&linalg::transpose(r), r);
+        let off = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (rtr[i][j] - linalg::IDENTITY[i][j]).abs()).fold(0.0, f64::max);
+        let det = linalg::det(r);
+        if !(off <= Self::ROTATION_TOLERANCE && det > 0.0) {
+            return Err(self.error(format!(
+                "R = {r:?} is not a rotation (max |RᵀR − I| = {off:.3e}, det = {det:.6}; a rotation is orthonormal within {:e} with det +1)",
+                Self::ROTATION_TOLERANCE
+            )));
+        }
+        Ok(())
+    }
+
+    /// How far from orthonormal a calibration's `R` may be (files print 7 to 17 digits).
+    pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
     /// Check that an image of `width × height` (named `what`) has the calibration's size.
     pub fn check_image_size(&self, what: &str, width: usize, height: usize) -> smf_core::Result<()> {
         if (width, height) != (self.width, self.height) {

@@ -102,7 +102,14 @@ pub(crate) fn dimension(key: &str, v: f64) -> std::result::Result<usize, String>
 /// `!!opencv-matrix` are OpenCV FileStorage, a `.txt` with `K_00`-style keys is KITTI's
 /// `calib_cam_to_cam.txt`, one with `cam0=` is Middlebury's `calib.txt`; a ROS `camera_info`
 /// file needs the right camera's file as `right`.
+/// Every dialect's `R` is checked to be a rotation ([`StereoCalibration::check_rotation`]).
 pub fn read_rig(path: &Path, right: Option<&Path>, kitti: KittiCams) -> Result<StereoCalibration> {
+    let rig = read_dialect(path, right, kitti)?;
+    rig.check_rotation()?;
+    Ok(rig)
+}
+
+fn read_dialect(path: &Path, right: Option<&Path>, kitti: KittiCams) -> Result<StereoCalibration> {
     if let Some(r) = right {
         return read_ros_pair(path, r);
     }

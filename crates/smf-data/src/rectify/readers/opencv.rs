@@ -1,6 +1,7 @@
 //! OpenCV FileStorage YAML (`%YAML:1.0`, `!!opencv-matrix`) and XML files holding
 //! `cv::stereoCalibrate`'s output: `K1 D1 K2 D2 R T` (also spelt `M1`/`cameraMatrix1`,
-//! `distCoeffs1`, ...) and `imageSize: [w, h]` (or `image_width` / `image_height`).
+//! `distCoeffs1`, ...) and `imageSize: [w, h]` (also `image_size` or `size`, as a sequence or a
+//! 1×2 / 2×1 matrix; or `image_width` / `image_height`).
 
 use crate::rectify::linalg::rodrigues_to_matrix;
 use super::tree::{parse_xml, parse_yaml, Node};
@@ -9,16 +10,27 @@ use crate::rectify::{Distortion, StereoCalibration};
 use smf_core::Result;
 use std::path::Path;
 
-/// The image size: `imageSize` = `[w, h]`, else `image_width` + `image_height`.
+/// Keys of the image size, `[w, h]` as a sequence or a 1×2 / 2×1 `!!opencv-matrix` (what
+/// `cv2.FileStorage` writes for a numpy array).
+const SIZE_KEYS: [&str; 3] = ["imageSize", "image_size", "size"];
+
+/// The image size: the first of [`SIZE_KEYS`], else `image_width` + `image_height`.
 fn image_size(root: &Node) -> std::result::Result<(usize, usize), String> {
-    if let Some(n) = root.get("imageSize").or_else(|| root.get("image_size")) {
-        return match n.numbers("imageSize")?[..] {
-            [w, h] => Ok((dimension("imageSize", w)?, dimension("imageSize", h)?)),
-            _ => Err("key imageSize: expected [width, height]".into()),
+    if let Some((n, key)) = SIZE_KEYS.iter().find_map(|k| root.get(k).map(|n| (n, *k))) {
+        let v = match n {
+            Node::Map(_) => match matrix(n, key)? {
+                (1, 2, v) | (2, 1, v) => v,
+                (r, c, _) => return Err(format!("key {key}: expected a 1x2 or 2x1 matrix [width, height], got {r}x{c}")),
+            },
+            _ => n.numbers(key)?,
+        };
+        return match v[..] {
+            [w, h] => Ok((dimension(key, w)?, dimension(key, h)?)),
+            _ => Err(format!("key {key}: expected [width, height]")),
         };
     }
     let one = |k: &str| -> std::result::Result<usize, String> {
-        let n = root.get(k).ok_or("missing key imageSize (or image_width and image_height)")?;
+        let n = root.get(k).ok_or("missing key imageSize (or image_size, size, or image_width and image_height)")?;
         match n.numbers(k)?[..] {
             [v] => dimension(k, v),
             _ => Err(format!("key {k}: expected one number")),
