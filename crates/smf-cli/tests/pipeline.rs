@@ -51,6 +51,14 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     let (out, err) = ok(&["train", "--config", s(&cfg), "--out-dir", s(&run), "--quiet", "--device", "cpu"]);
     let text = format!("{out}\n{err}");
     assert!(text.lines().any(|l| l.starts_with("reference motorcycle method=opencv_sgbm ") && l.contains(" density=")), "{text}");
+    // the same map with its holes filled by the devkit's interpolation, scored the same way
+    let filled_line = text.lines().find(|l| l.starts_with("reference motorcycle method=opencv_sgbm_filled ")).expect("no filled reference line");
+    let filled_bad2: f64 = filled_line.split_whitespace().find_map(|w| w.strip_prefix("bad2=")).unwrap().parse().unwrap();
+    let sgbm_map = smf_data::teacher::read_classical_map(&sgbm, 320, 192).unwrap();
+    let gt = read_disparity(&scene.join("disp0GT.pfm")).unwrap();
+    let dense = smf_data::metrics::filled(&sgbm_map).unwrap();
+    let expect = smf_data::metrics::evaluate_map(&dense.data, &gt, None, &Default::default()).unwrap();
+    assert!((expect.bad2() - filled_bad2).abs() < 0.006 && expect.missing == 0, "{} vs printed {filled_bad2}", expect.bad2());
     assert!(text.lines().any(|l| l.starts_with("eval motorcycle stage=pretrain ")), "the shipped weights are scored first: {text}");
     let (epe, bad2) = trainer_eval(&text);
     let ck = run.join("checkpoints/finetune-step00000001.safetensors");
@@ -81,4 +89,7 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     let map = smf_data::teacher::read_classical_map(&sgbm, from_training.width, from_training.height).unwrap();
     let against = smf_data::metrics::evaluate_map(&from_training.data, &map, None, &Default::default()).unwrap();
     assert!(against.pixels > 0 && (against.bad2() - printed).abs() < 0.006, "{} vs printed {printed}", against.bad2());
+    let printed: f64 = line.split_whitespace().find_map(|w| w.strip_prefix("opencv_sgbm_filled_bad2=")).expect("no filled agreement field").parse().unwrap();
+    let against = smf_data::metrics::evaluate_map(&from_training.data, &smf_data::metrics::filled(&map).unwrap(), None, &Default::default()).unwrap();
+    assert!(against.missing == 0 && (against.bad2() - printed).abs() < 0.006, "{} vs printed {printed}", against.bad2());
 }

@@ -237,9 +237,13 @@ pub fn booster(pred: &[f32], gt: &DisparityMap, material: &[u8]) -> Result<Boost
     })
 }
 
-/// The KITTI devkit's hole filling for sparse submissions: each run of missing pixels in a
-/// row takes the smaller (background) of its two neighbours, then rows and columns are
-/// extrapolated from the nearest prediction.
+/// The KITTI devkit's hole filling for sparse submissions (`interpolateBackground` in its
+/// `io_disp.h`), in place; missing = not finite. Each run of missing pixels in a row between two
+/// predictions takes the smaller (background) of the two; a run at either end of a row takes the
+/// one prediction beside it. A row with no prediction at all is then filled column by column, but
+/// only from above the first or below the last row a column has a value in (the devkit
+/// extrapolates columns, it does not interpolate them): between two rows with values it stays
+/// missing, as in the devkit, and dense evaluation counts it as an error.
 pub fn interpolate_background(pred: &mut [f32], width: usize, height: usize) -> Result<()> {
     check_len("prediction", pred.len(), width * height)?;
     for row in pred.chunks_exact_mut(width) {
@@ -253,6 +257,49 @@ pub fn interpolate_background(pred: &mut [f32], width: usize, height: usize) -> 
         }
     }
     Ok(())
+}
+
+/// The pixels within `radius` px (Chebyshev distance: a `(2·radius + 1)²` square) of a depth edge
+/// of `gt`, row-major: an edge is a pair of horizontal or vertical neighbours, both with valid
+/// ground truth, whose disparities differ by more than `jump` px (both pixels of the pair are on
+/// it). Splitting an evaluation by this region says how much of the error is at object boundaries.
+pub fn edge_band(gt: &DisparityMap, jump: f32, radius: usize) -> Vec<bool> {
+    let (w, h) = (gt.width, gt.height);
+    let ok = |i: usize| gt.valid[i] && gt.data[i].is_finite();
+    let mut edge = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            for j in [(x + 1 < w).then(|| i + 1), (y + 1 < h).then(|| i + w)].into_iter().flatten() {
+                if ok(i) && ok(j) && (gt.data[i] - gt.data[j]).abs() > jump {
+                    (edge[i], edge[j]) = (true, true);
+                }
+            }
+        }
+    }
+    dilate(&dilate(&edge, w, h, radius, true), w, h, radius, false)
+}
+
+/// One pass of a square dilation: a pixel is set when one within `radius` along the row
+/// (`horizontal`) or the column is.
+fn dilate(m: &[bool], w: usize, h: usize, radius: usize, horizontal: bool) -> Vec<bool> {
+    let mut out = vec![false; m.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let (c, n) = if horizontal { (x, w) } else { (y, h) };
+            let at = |k: usize| if horizontal { y * w + k } else { k * w + x };
+            out[y * w + x] = (c.saturating_sub(radius)..(c + radius + 1).min(n)).any(|k| m[at(k)]);
+        }
+    }
+    out
+}
+
+/// `map` with its holes (pixels not `valid`, or not finite) filled by [`interpolate_background`]:
+/// a sparse method's map made dense the way the KITTI devkit scores a sparse submission.
+pub fn filled(map: &DisparityMap) -> Result<DisparityMap> {
+    let mut data: Vec<f32> = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok { *d } else { f32::NAN }).collect();
+    interpolate_background(&mut data, map.width, map.height)?;
+    Ok(DisparityMap::from_values(map.width, map.height, data))
 }
 
 fn fill_row(row: &mut [f32]) {
@@ -329,5 +376,52 @@ mod tests {
         let mut p = vec![n, 5.0, n, n, 9.0, n, /* row 2 */ n, n, n, n, n, n];
         interpolate_background(&mut p, 6, 2).unwrap();
         assert_eq!(p, [5.0, 5.0, 5.0, 5.0, 9.0, 9.0, 5.0, 5.0, 5.0, 5.0, 9.0, 9.0]);
+    }
+
+    #[test]
+    fn background_interpolation_on_rows_with_known_answers() {
+        let n = f32::NAN;
+        // holes at both ends take the one neighbour; a hole between two values takes the smaller
+        // (here the right one: the left one is larger)
+        let mut row = vec![n, n, 9.0, n, n, 4.0, 6.0, n];
+        interpolate_background(&mut row, 8, 1).unwrap();
+        assert_eq!(row, [9.0, 9.0, 9.0, 4.0, 4.0, 4.0, 6.0, 6.0]);
+        // rows: a value, none (between two rows with values: stays a hole, as in the devkit), a
+        // value; then a last row with none (below the last value: copied down column by column)
+        let mut p = vec![3.0, n, 7.0, /* */ n, n, n, /* */ 2.0, 2.0, n, /* */ n, n, n];
+        interpolate_background(&mut p, 3, 4).unwrap();
+        assert_eq!(&p[..3], [3.0, 3.0, 7.0]);
+        assert!(p[3..6].iter().all(|v| v.is_nan()), "{p:?}");
+        assert_eq!(&p[6..], [2.0, 2.0, 2.0, 2.0, 2.0, 2.0]);
+        // no value anywhere: nothing to fill from
+        let mut none = vec![n; 4];
+        interpolate_background(&mut none, 2, 2).unwrap();
+        assert!(none.iter().all(|v| v.is_nan()));
+        assert!(interpolate_background(&mut none, 3, 2).is_err(), "size mismatch");
+    }
+
+    #[test]
+    fn the_edge_band_surrounds_jumps_above_the_threshold() {
+        // a 3 px jump between columns 3 and 4 of every row, a 1 px step between columns 6 and 7,
+        // and an invalid pixel holding a large value (no edge: no GT on one side)
+        let (w, h) = (12, 3);
+        let mut data: Vec<f32> = (0..w * h).map(|i| match i % w { 0..=3 => 10.0, 4..=6 => 13.0, _ => 14.0 }).collect();
+        data[11] = 50.0;
+        let mut gt = DisparityMap::from_values(w, h, data);
+        gt.valid[11] = false;
+        let band = edge_band(&gt, 2.0, 1);
+        let want: Vec<bool> = (0..w * h).map(|i| (2..=5).contains(&(i % w))).collect();
+        assert_eq!(band, want);
+        assert!(edge_band(&gt, 2.0, 0).iter().enumerate().all(|(i, b)| *b == (3..=4).contains(&(i % w))));
+        assert!(edge_band(&gt, 40.0, 3).iter().all(|b| !b), "no jump above 40 px");
+    }
+
+    #[test]
+    fn filled_maps_take_invalid_pixels_as_holes() {
+        let mut map = DisparityMap::from_values(4, 1, vec![8.0, f32::INFINITY, 5.0, 6.0]);
+        map.valid[3] = false;
+        let f = filled(&map).unwrap();
+        assert_eq!(f.data, [8.0, 5.0, 5.0, 5.0]);
+        assert!(f.valid.iter().all(|v| *v));
     }
 }

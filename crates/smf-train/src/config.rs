@@ -152,7 +152,8 @@ pub struct EvalConfig {
     #[serde(default)]
     pub best_by: BestBy,
     /// A classical method's disparity maps stored beside the left images, scored once with the
-    /// same metric code (`reference <name> method=... epe= bad2= d1= density=`, holes as errors).
+    /// same metric code (`reference <name> method=... epe= bad2= d1= density=`, holes as errors),
+    /// and again with the holes filled (`method=..._filled`, the KITTI devkit's interpolation).
     #[serde(default)]
     pub reference: Option<ReferenceConfig>,
 }

@@ -31,6 +31,19 @@ pub struct Evaluation {
     /// the pixels that method predicts (label-free: how closely the network follows, e.g., the SGBM
     /// teacher it was adapted with), when a reference suffix was given.
     pub against_reference: Option<Metrics>,
+    /// The same against the reference's maps with their holes filled ([`Holes::Filled`]): on every
+    /// pixel, how far the network is from the dense classical baseline.
+    pub against_filled_reference: Option<Metrics>,
+}
+
+/// Which form of a classical method's stored map to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Holes {
+    /// As the method wrote it: its holes stay holes (errors in dense evaluation).
+    Kept,
+    /// Its holes filled by the KITTI devkit's background interpolation
+    /// ([`smf_data::metrics::filled`]): the map a user who needs every pixel would use.
+    Filled,
 }
 
 /// Left-view disparity of one sample at full size, row-major.
@@ -61,7 +74,7 @@ pub fn label_free_sample(model: &SmFormer, sample: &StereoSample, device: Device
 pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>) -> Result<Evaluation> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
     let (mut total, mut with_gt, mut free) = (Metrics::default(), 0usize, Vec::new());
-    let (mut first, mut against) = (None, reference.map(|_| Metrics::default()));
+    let (mut first, mut against, mut against_filled) = (None, reference.map(|_| Metrics::default()), reference.map(|_| Metrics::default()));
     for i in 0..n {
         let sample = data.get(i)?;
         let pred = if label_free {
@@ -79,34 +92,41 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
             None if label_free => {}
             None => return Err(Error::invalid(format!("{} sample {}", data.name(), sample.name), "has no ground truth to evaluate against (set `[eval] label_free = true` to score it without)")),
         }
-        if let (Some(total), Some(suffix)) = (against.as_mut(), reference) {
-            total.add(&evaluate_map(&pred, &reference_map(data, i, &sample, suffix)?, None, &EvalOptions::default())?);
+        if let (Some(total), Some(filled), Some(suffix)) = (against.as_mut(), against_filled.as_mut(), reference) {
+            let map = reference_map(data, i, &sample, suffix, Holes::Kept)?;
+            total.add(&evaluate_map(&pred, &map, None, &EvalOptions::default())?);
+            filled.add(&evaluate_map(&pred, &smf_data::metrics::filled(&map)?, None, &EvalOptions::default())?);
         }
         if first.is_none() {
             first = Some((sample, pred));
         }
     }
-    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against })
+    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against, against_filled_reference: against_filled })
 }
 
-/// The classical method's stored map of sample `i` (`<left stem><suffix>`), at the sample's size.
-fn reference_map(data: &dyn Dataset, i: usize, sample: &StereoSample, suffix: &str) -> Result<smf_data::DisparityMap> {
+/// The classical method's stored map of sample `i` (`<left stem><suffix>`), at the sample's size,
+/// with its holes kept or filled.
+fn reference_map(data: &dyn Dataset, i: usize, sample: &StereoSample, suffix: &str, holes: Holes) -> Result<smf_data::DisparityMap> {
     let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "a reference needs a dataset read from files"))?;
     let path = smf_data::teacher::teacher_path(&files.left, suffix);
-    smf_data::teacher::read_classical_map(&path, sample.left.width, sample.left.height)
+    let map = smf_data::teacher::read_classical_map(&path, sample.left.width, sample.left.height)?;
+    match holes {
+        Holes::Kept => Ok(map),
+        Holes::Filled => smf_data::metrics::filled(&map),
+    }
 }
 
 /// Score a classical method's stored maps (`<left stem><suffix>` beside each left image; +inf, NaN
-/// or ≤ 0 where it has no value) on up to `max_images` samples: holes count as errors in bad-τ
-/// and D1, EPE averages over the pixels it predicted. Returns the pooled metrics (their
-/// `density()` is the share of GT pixels the method covered).
-pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<usize>) -> Result<Metrics> {
+/// or ≤ 0 where it has no value), with their holes kept or filled, on up to `max_images` samples:
+/// holes count as errors in bad-τ and D1, EPE averages over the pixels it predicted. Returns the
+/// pooled metrics (their `density()` is the share of GT pixels the method covered).
+pub fn evaluate_reference(data: &dyn Dataset, suffix: &str, max_images: Option<usize>, holes: Holes) -> Result<Metrics> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
     let mut total = Metrics::default();
     for i in 0..n {
         let sample = data.get(i)?;
         let gt = sample.disparity.as_ref().ok_or_else(|| Error::invalid(&sample.name, "has no ground truth to evaluate against"))?;
-        let map = reference_map(data, i, &sample, suffix)?;
+        let map = reference_map(data, i, &sample, suffix, holes)?;
         total.add(&evaluate_map(&map.data, gt, None, &EvalOptions { max_disp: None, dense: true })?);
     }
     Ok(total)

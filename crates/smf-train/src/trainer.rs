@@ -6,7 +6,7 @@ use crate::checkpoint::{load, CheckpointDir, RunState};
 use crate::config::{StageConfig, TrainConfig};
 use crate::config_changes::resume_changes;
 use crate::run_lock::RunLock;
-use crate::eval::evaluate;
+use crate::eval::{evaluate, Holes};
 use crate::log::{read_jsonl, MetricsLog};
 use crate::network::TrainNet;
 use crate::optim::AdamW;
@@ -226,7 +226,9 @@ impl Trainer {
     }
 
     /// `reference <name> method=<m> epe= bad2= d1= density=`: the classical baseline on the
-    /// evaluation set, scored by the same metric code as the network (holes count as errors).
+    /// evaluation set, scored by the same metric code as the network (holes count as errors); then
+    /// the same for `method=<m>_filled`, its map with the holes filled by the KITTI devkit's
+    /// background interpolation (the dense baseline a user would compare with).
     fn print_reference(&mut self) -> Result<()> {
         let Some(ev) = self.cfg.eval.clone().filter(|e| e.enabled) else { return Ok(()) };
         let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) else { return Ok(()) };
@@ -236,10 +238,14 @@ impl Trainer {
         if self.opts.resume {
             self.log.retain(|rec| rec.get("reference").is_none())?; // one reference record per run folder
         }
-        let m = crate::eval::evaluate_reference(ev.data.open()?.as_ref(), &r.suffix, ev.max_images)?;
-        println!("reference {} method={} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, r.method, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
-        let rec = serde_json::json!({"reference": r.method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
-        self.log.write(&rec)
+        let data = ev.data.open()?;
+        for (holes, method) in [(Holes::Kept, r.method.clone()), (Holes::Filled, format!("{}_filled", r.method))] {
+            let m = crate::eval::evaluate_reference(data.as_ref(), &r.suffix, ev.max_images, holes)?;
+            println!("reference {} method={method} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
+            let rec = serde_json::json!({"reference": method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
+            self.log.write(&rec)?;
+        }
+        Ok(())
     }
 
     fn optimizer(&self) -> Result<AdamW> {
@@ -510,10 +516,10 @@ impl Trainer {
         }
         if let Some(f) = &result.label_free {
             // agreement with the reference method where it has values (no ground truth involved)
-            let against = match (&result.against_reference, reference) {
-                (Some(m), Some(r)) => {
-                    rec["against_reference"] = serde_json::json!({"method": r.method, "bad2": m.bad2(), "epe": m.epe()});
-                    format!(" {}_bad2={:.2}", r.method, m.bad2())
+            let against = match (&result.against_reference, &result.against_filled_reference, reference) {
+                (Some(m), Some(f), Some(r)) => {
+                    rec["against_reference"] = serde_json::json!({"method": r.method, "bad2": m.bad2(), "epe": m.epe(), "filled_bad2": f.bad2(), "filled_epe": f.epe()});
+                    format!(" {}_bad2={:.2} {}_filled_bad2={:.2}", r.method, m.bad2(), r.method, f.bad2())
                 }
                 _ => String::new(),
             };
