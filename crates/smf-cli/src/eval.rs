@@ -304,7 +304,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         smf_core::fs::atomic_write(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
     }
     let cfg = predictor.config();
-    print!("{}", table(&format!("{} ({n} images, {}, max disparity {})", ds.name(), cfg.name, cfg.cost.maxdisp), protocol, &total));
+    let max = predictor.max_disparity().unwrap_or(cfg.cost.maxdisp as f64);
+    print!("{}", table(&format!("{} ({n} images, {}, max disparity {max})", ds.name(), cfg.name), protocol, &total));
     Ok(())
 }
 

@@ -22,7 +22,9 @@ pub struct ModelArgs {
     /// Weights: a training checkpoint, a safetensors of the network, or an official CFNet .pth/.tar.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
-    /// Largest disparity searched (px, rounded up to a multiple of 32); default: the config's.
+    /// Largest disparity (px): every prediction is clamped to it. Up to the network's own search
+    /// range (its config's `maxdisp`) the network runs unchanged; beyond it the range grows (to a
+    /// multiple of 32), or the pair is downscaled (see --scale). Default: the config's range.
     #[arg(long)]
     pub max_disp: Option<i64>,
     /// cpu, cuda, cuda:N or auto (the first GPU when there is one).
@@ -108,13 +110,19 @@ pub struct LoadSummary {
     pub loaded: usize,
 }
 
+/// Refuse a `--max-disp` outside 1..=[`MAX_DISP_LIMIT`].
+fn check_max_disp(d: i64) -> Result<()> {
+    if !(1..=MAX_DISP_LIMIT).contains(&d) {
+        bail!("--max-disp {d}: must be a number of pixels from 1 to {MAX_DISP_LIMIT} (and at most the image width)");
+    }
+    Ok(())
+}
+
 /// The stereo config `name` (preset or TOML), with a maximum disparity override.
 pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     let mut cfg = StereoConfig::resolve(name).with_context(|| format!("--config {name}"))?;
     if let Some(d) = max_disp {
-        if !(1..=MAX_DISP_LIMIT).contains(&d) {
-            bail!("--max-disp {d}: must be a number of pixels from 1 to {MAX_DISP_LIMIT} (and at most the image width)");
-        }
+        check_max_disp(d)?;
         let m = StereoConfig::INPUT_MULTIPLE;
         let rounded = (d + m - 1) / m * m;
         if rounded != d {
@@ -126,8 +134,12 @@ pub fn config(name: &str, max_disp: Option<i64>) -> Result<StereoConfig> {
     Ok(cfg)
 }
 
-/// The inference scale and the search range the network runs with (see [`ModelArgs::scale`]).
+/// The inference scale and the search range the network must cover at that scale (see
+/// [`ModelArgs::scale`]).
 fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Option<i64>)> {
+    if let Some(d) = args.max_disp {
+        check_max_disp(d)?;
+    }
     if let Some(s) = args.scale {
         if !(s > 0.0 && s <= 1.0) {
             bail!("--scale {s}: must be in (0, 1]");
@@ -144,6 +156,20 @@ fn scale_and_range(args: &ModelArgs, trained: Option<f64>) -> Result<(f64, Optio
     }
 }
 
+/// The config `name` with the cost volume it was trained with (`own`: the run's `maxdisp`, else
+/// the config's), grown only when `range` (px at the inference scale) is beyond it. A smaller
+/// range never cuts the volume: the network was trained with its size (on a synthetic scene with
+/// disparities up to 46 px, `--max-disp 64` cut the shipped network's volume to 64 and raised
+/// bad-2 from 18.28 to 19.66 %; tests/max_disp.rs); the clamp of [`Predictor::with_max_disparity`]
+/// applies it instead.
+fn network_config(name: &str, own: Option<i64>, range: Option<i64>) -> Result<StereoConfig> {
+    let cfg = config(name, own)?;
+    match range.filter(|r| *r > cfg.cost.maxdisp) {
+        Some(r) => config(name, Some(r)),
+        None => Ok(cfg),
+    }
+}
+
 /// Build the predictor of `args` on its device and load its checkpoint, if any.
 pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     let ck = args.checkpoint.as_deref().map(|p| Checkpoint::open(p).with_context(|| format!("--checkpoint {}", p.display()))).transpose()?;
@@ -157,7 +183,7 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
         (None, None) => "tiny".to_string(),
     };
     let (scale, range) = scale_and_range(args, trained.as_ref().and_then(|t| t.trained_range))?;
-    let cfg = config(&name, range.or(trained.and_then(|t| t.maxdisp)))?;
+    let cfg = network_config(&name, trained.and_then(|t| t.maxdisp), range)?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
     precision(args, &cfg, device)?;
     if let Some(seed) = args.seed {
@@ -173,6 +199,7 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     .with_context(|| format!("building the {:?} network", cfg.name))?;
     let autocast = (args.precision == PrecisionArg::Bf16).then_some(Kind::BFloat16);
     let predictor = Predictor::from_model(vs, model).with_scale(scale)?.with_autocast(autocast).with_strip_rows(args.strip_rows).context("--strip-rows")?;
+    let predictor = predictor.with_max_disparity(args.max_disp.map(|d| d as f64)).context("--max-disp")?;
     match ck {
         Some(ck) => {
             let path = ck.path().to_path_buf();

@@ -19,6 +19,7 @@ pub struct Predictor {
     scale: f64,
     autocast: Option<Kind>,
     strip_rows: Option<usize>,
+    max_disparity: Option<f64>,
 }
 
 /// Bring `[3, H, W]` or `[B, 3, H, W]` RGB in 0..1 to `[B, 3, H, W]` float, checking it.
@@ -107,7 +108,7 @@ impl Predictor {
     pub fn new(cfg: &StereoConfig, device: Device) -> Result<Self> {
         let vs = VarStore::new(device);
         let model = SmFormer::build(&vs, cfg)?;
-        Ok(Self { vs, model, scale: 1.0, autocast: None, strip_rows: None })
+        Ok(Self { vs, model, scale: 1.0, autocast: None, strip_rows: None, max_disparity: None })
     }
 
     /// Run the network on the pair resized by `scale` (0 < scale ≤ 1: area-averaged down, the
@@ -138,6 +139,22 @@ impl Predictor {
         }
         self.strip_rows = rows;
         Ok(self)
+    }
+
+    /// Clamp every predicted disparity to at most `d` px (at the input's size; `None`, the default:
+    /// no clamp). The network keeps its own cost volume: a search range below the one it was
+    /// trained with is this clamp, not a smaller volume (which would change the network).
+    pub fn with_max_disparity(mut self, d: Option<f64>) -> Result<Self> {
+        if let Some(d) = d.filter(|d| !(d.is_finite() && *d > 0.0)) {
+            return Err(Error::invalid("maximum disparity", format!("{d}: must be a positive number of pixels")));
+        }
+        self.max_disparity = d;
+        Ok(self)
+    }
+
+    /// The clamp of [`Predictor::with_max_disparity`], if any.
+    pub fn max_disparity(&self) -> Option<f64> {
+        self.max_disparity
     }
 
     /// The strip height, if pairs run in strips ([`Predictor::with_strip_rows`]).
@@ -237,7 +254,7 @@ impl Predictor {
 
     /// Wrap a built model and the `VarStore` holding its variables.
     pub fn from_model(vs: VarStore, model: SmFormer) -> Self {
-        Self { vs, model, scale: 1.0, autocast: None, strip_rows: None }
+        Self { vs, model, scale: 1.0, autocast: None, strip_rows: None, max_disparity: None }
     }
 
     /// The network.
@@ -319,7 +336,17 @@ impl Predictor {
         Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))
     }
 
+    /// [`Predictor::run_resized`], clamped to the maximum disparity.
     fn run_scaled(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (d, sigma) = self.run_resized(left, right)?;
+        match self.max_disparity {
+            Some(m) => Ok((d.f_clamp_max(m)?, sigma)),
+            None => Ok((d, sigma)),
+        }
+    }
+
+    /// The pass at the predictor's scale, brought back to the input's size.
+    fn run_resized(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
         if self.scale == 1.0 {
             return self.pass(&l, &r);
