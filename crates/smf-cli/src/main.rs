@@ -39,7 +39,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Print the torch version, CUDA availability, device count and thread count.
+    /// Print the torch version, CUDA availability, device count, thread count and whether the CPU has
+    /// native bf16.
     Doctor,
     /// Disparity (and optionally depth, point cloud, visualisations) for stereo pairs.
     Infer(Box<infer::InferArgs>),
@@ -58,7 +59,7 @@ enum Command {
 
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Doctor => println!("{}", smf_core::RuntimeInfo::query()),
+        Command::Doctor => println!("{}\n{}", smf_core::RuntimeInfo::query(), smf_core::cpu::CpuInfo::current().bf16_report()),
         Command::Infer(args) => infer::run(*args)?,
         Command::Eval(args) => eval::run(args)?,
         Command::Rectify(args) => rectify::run(args)?,

@@ -39,9 +39,11 @@ pub struct ModelArgs {
     /// runs; default: what the machine (and `ulimit -v`) leaves on CPU, no check on a GPU; 0 = no check.
     #[arg(long)]
     pub max_memory: Option<f64>,
-    /// Numeric precision of the whole network (CUDA only; the CPU runs fp32): fp32, tf32 (TF32
-    /// matmuls and cuDNN convolutions) or bf16 (autocast: convolutions and matrix products in
-    /// bfloat16, reductions and softmax in float32; outputs float32).
+    /// Numeric precision of the whole network: fp32; tf32 (CUDA only: TF32 matmuls and cuDNN
+    /// convolutions); bf16 (autocast: convolutions and matrix products in bfloat16; reductions,
+    /// softmax, the cost volumes and the regression in float32; outputs float32; on the CPU only
+    /// where it has native bf16, AVX512_BF16 or AMX-BF16); auto (bf16 on a CPU with native bf16,
+    /// else fp32).
     #[arg(long, value_enum, default_value = "fp32")]
     pub precision: PrecisionArg,
     /// Run each pair in overlapping horizontal strips of this many rows (at the network's size; a
@@ -72,28 +74,44 @@ pub enum PrecisionArg {
     Tf32,
     /// autocast to bfloat16 over the whole network.
     Bf16,
+    /// bf16 on a CPU with native bf16, fp32 elsewhere (also on CUDA).
+    Auto,
 }
 
-/// Check that the CUDA-only precisions are asked for on CUDA and apply to the network; set the
+/// Check the precision flags against the device (tf32, --bf16 and --tf32 are CUDA only; bf16 on
+/// the CPU needs native bf16) and return the whole network's autocast dtype; set the
 /// process-wide TF32 flag on CUDA.
-pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result<()> {
-    let precision = match args.precision {
-        PrecisionArg::Fp32 => None,
-        PrecisionArg::Tf32 => Some("--precision tf32"),
-        PrecisionArg::Bf16 => Some("--precision bf16"),
-    };
-    let asked: Vec<&str> = [(args.bf16, "--bf16"), (args.tf32, "--tf32")].iter().filter(|(on, _)| *on).map(|(_, f)| *f).chain(precision).collect();
+pub fn precision(args: &ModelArgs, cfg: &StereoConfig, device: Device) -> Result<Option<Kind>> {
+    let cuda_only = if args.precision == PrecisionArg::Tf32 { Some("--precision tf32") } else { None };
+    let asked: Vec<&str> = [(args.bf16, "--bf16"), (args.tf32, "--tf32")].iter().filter(|(on, _)| *on).map(|(_, f)| *f).chain(cuda_only).collect();
     if !device.is_cuda() {
         if !asked.is_empty() {
             bail!("{} appl{} to CUDA only, but the device is the CPU (--device {}); use --device cuda", asked.join(" and "), if asked.len() == 1 { "ies" } else { "y" }, args.device);
         }
-        return Ok(());
+        return cpu_precision(args.precision);
     }
     if args.bf16 && cfg.backbone.is_none() {
         bail!("--bf16 runs the foundation-model backbone in bfloat16, and the {:?} network has none", cfg.name);
     }
     smf_vfm::tf32::set_tf32(args.tf32 || args.precision == PrecisionArg::Tf32);
-    Ok(())
+    Ok((args.precision == PrecisionArg::Bf16).then_some(Kind::BFloat16))
+}
+
+/// The CPU's autocast dtype for `--precision` fp32, bf16 or auto.
+fn cpu_precision(p: PrecisionArg) -> Result<Option<Kind>> {
+    let cpu = smf_core::cpu::CpuInfo::current();
+    match p {
+        PrecisionArg::Bf16 => {
+            cpu.require_native_bf16("--precision bf16")?;
+            Ok(Some(Kind::BFloat16))
+        }
+        PrecisionArg::Auto => {
+            let native = cpu.native_bf16() == Some(true);
+            eprintln!("note: --precision auto: {} ({})", if native { "bf16" } else { "fp32" }, cpu.bf16_report());
+            Ok(native.then_some(Kind::BFloat16))
+        }
+        _ => Ok(None),
+    }
 }
 
 /// The largest `--max-disp` accepted before any image is seen.
@@ -185,7 +203,7 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     let (scale, range) = scale_and_range(args, trained.as_ref().and_then(|t| t.trained_range))?;
     let cfg = network_config(&name, trained.and_then(|t| t.maxdisp), range)?;
     let device = smf_core::device(&args.device).with_context(|| format!("--device {}", args.device))?;
-    precision(args, &cfg, device)?;
+    let autocast = precision(args, &cfg, device)?;
     if let Some(seed) = args.seed {
         tch::manual_seed(seed);
     }
@@ -197,7 +215,6 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
         }
     })
     .with_context(|| format!("building the {:?} network", cfg.name))?;
-    let autocast = (args.precision == PrecisionArg::Bf16).then_some(Kind::BFloat16);
     let predictor = Predictor::from_model(vs, model).with_scale(scale)?.with_autocast(autocast).with_strip_rows(args.strip_rows).context("--strip-rows")?;
     let predictor = predictor.with_max_disparity(args.max_disp.map(|d| d as f64)).context("--max-disp")?;
     match ck {

@@ -12,6 +12,12 @@ fn doctor_runs_without_ld_library_path_and_prints_torch_2_11() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("torch 2.11.0"), "{text}");
     assert!(text.contains("cuda available:") && text.contains("cpu threads:"), "{text}");
+    let bf16 = match smf_core::cpu::native_bf16() {
+        Some(true) => "cpu native bf16: yes (",
+        Some(false) => "cpu native bf16: no (",
+        None => "cpu native bf16: unknown",
+    };
+    assert!(text.contains(bf16), "{text}");
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! Every bad input exits with status 1 and a message naming the file or flag at fault, never a
 //! panic: missing and unreadable files, corrupt and truncated images, left/right size mismatch,
 //! unsupported extensions, checkpoints that do not fit the config or are corrupt, CUDA asked for
-//! without a GPU, CUDA-only precisions (--precision tf32|bf16, --bf16, --tf32) on the CPU, and inconsistent flags.
+//! without a GPU, CUDA-only precisions (--precision tf32, --bf16, --tf32) on the CPU, --precision bf16 on a
+//! CPU without native bf16, and inconsistent flags.
 
 mod common;
 
@@ -115,11 +116,32 @@ fn cuda_only_precisions_are_refused_on_the_cpu() {
     fails(&[&base[..], &["--tf32"]].concat(), &["--tf32 applies to CUDA only"]);
     fails(&[&base[..], &["--bf16", "--tf32"]].concat(), &["--bf16 and --tf32 apply to CUDA only"]);
     fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cpu", "--bf16"], &["--bf16 applies to CUDA only"]);
-    fails(&[&base[..], &["--precision", "bf16"]].concat(), &["--precision bf16 applies to CUDA only", "--device cpu"]);
     fails(&[&base[..], &["--precision", "tf32"]].concat(), &["--precision tf32 applies to CUDA only"]);
     let o = smf(&[&base[..], &["--precision", "fp64"]].concat());
-    assert!(!o.status.success() && stderr(&o).contains("fp64") && stderr(&o).contains("fp32, tf32, bf16"), "{}", stderr(&o));
-    fails(&["eval", "--dataset", "middlebury", "--root", s(&motorcycle()), "--device", "cpu", "--precision", "bf16"], &["--precision bf16 applies to CUDA only"]);
+    assert!(!o.status.success() && stderr(&o).contains("fp64") && stderr(&o).contains("fp32, tf32, bf16, auto"), "{}", stderr(&o));
+}
+
+/// `--precision bf16` on the CPU runs where the CPU has native bf16 and is otherwise refused with
+/// the missing instructions named; `auto` picks accordingly and says so.
+#[test]
+fn cpu_bf16_needs_native_bf16_and_auto_picks_by_the_cpu() {
+    let p = small_pair();
+    let out = scratch().join("cpu_bf16.pfm");
+    let base = infer_args(s(&p.left), s(&p.right), s(&out));
+    let root = motorcycle();
+    let eval = ["eval", "--dataset", "middlebury", "--root", s(&root), "--device", "cpu", "--precision", "bf16"];
+    let native = smf_core::cpu::native_bf16() == Some(true);
+    if native {
+        let o = smf(&[&base[..], &["--precision", "bf16"]].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+    } else {
+        let names: &[&str] = if cfg!(target_arch = "x86_64") { &["avx512_bf16", "amx_bf16"] } else { &[] };
+        fails(&[&base[..], &["--precision", "bf16"]].concat(), &[&["--precision bf16", "native bfloat16", "fp32"], names].concat());
+        fails(&eval, &[&["--precision bf16", "native bfloat16"], names].concat());
+    }
+    let o = smf(&[&base[..], &["--precision", "auto"]].concat());
+    let picked = if native { "--precision auto: bf16" } else { "--precision auto: fp32" };
+    assert!(o.status.success() && stderr(&o).contains(picked), "{}", stderr(&o));
 }
 
 #[test]

@@ -6,6 +6,7 @@ pub mod autocast;
 pub mod backbone;
 pub mod checkpoint;
 pub mod config;
+pub mod cpu;
 pub mod device;
 pub mod error;
 pub mod fs;

@@ -12,6 +12,7 @@ use crate::output::StereoOutput;
 use crate::regression::{disparity_values, regress, soft_argmax, variance};
 use crate::sampler::{sample_stage, Uncertainty};
 use crate::volume::{concat_volume, gwc_volume, warped_volume};
+use smf_core::autocast::{fp32, Island};
 use smf_core::profile::span;
 use smf_core::{Error, Result};
 use tch::nn;
@@ -58,10 +59,26 @@ impl Stage {
     }
 }
 
-/// Softmax over the K hypotheses and regression at them → `[B, 1, H, W]` (and the probabilities).
-fn regress_at(cost: &Tensor, samples: &Tensor) -> (Tensor, Tensor) {
-    let p = cost.softmax(1, Kind::Float);
+/// A classifier's cost logits, in float32 under autocast ([`Island::Regression`]): bf16 keeps 8
+/// bits of a logit, and the softmax turns that into a relative error of the weights of up to
+/// |logit| · 2⁻⁸ (docs/accuracy.md, "bf16 on the CPU").
+fn logits(classif: &Classifier, cost: &Tensor, train: bool) -> Tensor {
+    fp32(Island::Regression, cost.device(), |f| f.cast(cost).apply_t(classif, train))
+}
+
+/// Softmax over the K hypotheses of `classif`'s logits and regression at them → `[B, 1, H, W]`
+/// (and the probabilities).
+fn regress_at(classif: &Classifier, cost: &Tensor, samples: &Tensor, train: bool) -> (Tensor, Tensor) {
+    let p = logits(classif, cost, train).softmax(1, Kind::Float);
     (regress(&p, samples), p)
+}
+
+/// [`sample_stage`] in float32 under autocast ([`Island::Sampling`]).
+fn sample(mean: &Tensor, std: &Tensor, u: &Uncertainty, size: [i64; 2], samples: i64, maxdisp: i64, level: u32) -> Tensor {
+    fp32(Island::Sampling, mean.device(), |f| {
+        let u = Uncertainty { gamma: &f.cast(u.gamma), beta: &f.cast(u.beta) };
+        sample_stage(&f.cast(mean), &f.cast(std), &u, size, samples, maxdisp, level)
+    })
 }
 
 /// `sqrt(Σ p (d − μ)²)` without autograd (it only steers the sampler).
@@ -154,8 +171,20 @@ impl CostHead {
     /// The fixed-range volume of level `i` (2 = 1/8, 3 = 1/16, 4 = 1/32) over `maxdisp / 2^(i+1)` disparities.
     fn fused_volume(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize) -> Result<Tensor> {
         let depth = self.cfg.maxdisp >> (i + 1);
-        let gwc = gwc_volume(&fl.gwc[i], &fr.gwc[i], depth, self.cfg.num_groups)?;
-        Ok(self.layout(Tensor::cat(&[gwc, concat_volume(&fl.concat[i], &fr.concat[i], depth)?], 1)))
+        let vol = fp32(Island::Volumes, fl.gwc[i].device(), |f| -> Result<Tensor> {
+            let gwc = gwc_volume(&f.cast(&fl.gwc[i]), &f.cast(&fr.gwc[i]), depth, self.cfg.num_groups)?;
+            Ok(Tensor::cat(&[gwc, concat_volume(&f.cast(&fl.concat[i]), &f.cast(&fr.concat[i]), depth)?], 1))
+        })?;
+        Ok(self.layout(vol))
+    }
+
+    /// The cascade's volume at `samples` from pyramid level `i`, in float32 under autocast
+    /// ([`Island::Volumes`]).
+    fn warped(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize, samples: &Tensor, groups: i64) -> Result<Tensor> {
+        fp32(Island::Volumes, samples.device(), |f| {
+            let c = |t: &Tensor| f.cast(t);
+            warped_volume((&c(&fl.gwc[i]), &c(&fr.gwc[i])), (&c(&fl.concat[i]), &c(&fr.concat[i])), &c(samples), groups)
+        })
     }
 
     /// Left and right pyramids of an `H × W` pair (H, W multiples of 32) → disparities at `H × W`.
@@ -190,16 +219,16 @@ impl CostHead {
         };
 
         let s_reg = span("head.regression_1/8");
-        let p4 = out2_4.apply_t(&self.classif2, train).softmax(1, Kind::Float);
+        let p4 = logits(&self.classif2, &out2_4, train).softmax(1, Kind::Float);
         let values = disparity_values(self.cfg.maxdisp / 8, &p4);
         let pred2_s4 = regress(&p4, &values);
         let mean4 = pred2_s4.detach();
         drop(s_reg);
         let u3 = Uncertainty { gamma: &self.gamma_s3, beta: &self.beta_s3 };
-        let samples_s3 = sample_stage(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2);
+        let samples_s3 = sample(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2);
         let vol3 = {
             let _s = span("head.volume_1/4 (warped)");
-            warped_volume((&fl.gwc[1], &fr.gwc[1]), (&fl.concat[1], &fr.concat[1]), &samples_s3, self.cfg.num_groups)?
+            self.warped(fl, fr, 1, &samples_s3, self.cfg.num_groups)?
         };
         let s3 = {
             let _s = span("head.hourglasses_1/4");
@@ -207,36 +236,36 @@ impl CostHead {
         };
         let (pred1_s3, p3) = {
             let _s = span("head.regression_1/4");
-            regress_at(&s3.out2.apply_t(&self.s3.classif1, train), &samples_s3)
+            regress_at(&self.s3.classif1, &s3.out2, &samples_s3, train)
         };
 
         let mean3 = pred1_s3.detach();
         let u2 = Uncertainty { gamma: &self.gamma_s2, beta: &self.beta_s2 };
-        let samples_s2 = sample_stage(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
+        let samples_s2 = sample(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
         let vol2 = {
             let _s = span("head.volume_1/2 (warped)");
-            warped_volume((&fl.gwc[0], &fr.gwc[0]), (&fl.concat[0], &fr.concat[0]), &samples_s2, self.cfg.num_groups / 2)?
+            self.warped(fl, fr, 0, &samples_s2, self.cfg.num_groups / 2)?
         };
         let s2 = {
             let _s = span("head.hourglasses_1/2");
             self.s2.forward_t(&self.layout(vol2), train)
         };
         let s_reg = span("head.regression_1/2");
-        let (pred1_s2, p2) = regress_at(&s2.out2.apply_t(&self.s2.classif1, train), &samples_s2);
+        let (pred1_s2, p2) = regress_at(&self.s2.classif1, &s2.out2, &samples_s2, train);
         let spread_s2 = spread(&p2, &samples_s2, &pred1_s2.detach());
         drop(s_reg);
         let _s = span("head.outputs (upsampling)");
 
         let full = |t: &Tensor, k: f64| (t * k).upsample_bilinear2d(size, true, None, None).squeeze_dim(1);
         let training = maps.then(|| {
-            let full_range = |cost: &Tensor| {
-                let up = cost.unsqueeze(1).upsample_trilinear3d([self.cfg.maxdisp, h, w], true, None, None, None).squeeze_dim(1);
+            let full_range = |classif: &Classifier, cost: &Tensor| {
+                let up = logits(classif, cost, train).unsqueeze(1).upsample_trilinear3d([self.cfg.maxdisp, h, w], true, None, None, None).squeeze_dim(1);
                 soft_argmax(&up).squeeze_dim(1)
             };
-            let cascade = |classif: &Classifier, cost: &Tensor, samples: &Tensor, k: f64| full(&regress_at(&cost.apply_t(classif, train), samples).0, k);
+            let cascade = |classif: &Classifier, cost: &Tensor, samples: &Tensor, k: f64| full(&regress_at(classif, cost, samples, train).0, k);
             vec![
-                full_range(&cost0_4.apply_t(&self.classif0, train)),
-                full_range(&out1_4.apply_t(&self.classif1, train)),
+                full_range(&self.classif0, &cost0_4),
+                full_range(&self.classif1, &out1_4),
                 full(&pred2_s4, 8.0),
                 cascade(&self.s3.classif0, &s3.cost0, &samples_s3, 4.0),
                 cascade(&self.s3.classifmid, &s3.out1, &samples_s3, 4.0),

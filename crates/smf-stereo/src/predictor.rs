@@ -331,8 +331,7 @@ impl Predictor {
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let s = left.size();
         self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
-        let Some(kind) = self.autocast else { return self.run_scaled(left, right) };
-        let (d, sigma) = smf_core::autocast::autocast(self.device(), kind, || self.run_scaled(left, right))?;
+        let (d, sigma) = smf_core::autocast::maybe(self.device(), self.autocast, || self.run_scaled(left, right))?;
         Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))
     }
 
