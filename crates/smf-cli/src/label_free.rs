@@ -3,7 +3,7 @@
 //! share of valid (in-view, consistent) pixels and the smoothness (`smf_losses::label_free`), one
 //! row per pair (CSV) and their mean.
 
-use crate::eval::{apply_preset, EvalArgs};
+use crate::eval_args::{apply_preset, EvalArgs};
 use crate::model::{self, ModelArgs};
 use crate::pairs;
 use anyhow::{Context, Result};
@@ -27,7 +27,7 @@ fn pairs_of(a: &EvalArgs) -> Result<(Arc<dyn Dataset>, ModelArgs)> {
 
 /// The label-free numbers of one pair.
 pub fn score_pair(p: &Predictor, left: &Image, right: &Image) -> smf_core::Result<LabelFreeMetrics> {
-    let (l, r) = (model::image_tensor("left image", left)?.unsqueeze(0), model::image_tensor("right image", right)?.unsqueeze(0));
+    let (l, r) = (left.rgb_tensor("left image")?.unsqueeze(0), right.rgb_tensor("right image")?.unsqueeze(0));
     let (dl, dr) = p.predict_both(&l, &r)?;
     let dev = tch::Device::Cpu;
     smf_losses::label_free_metrics(&l, &r, &dl.to_device(dev), &dr.to_device(dev))

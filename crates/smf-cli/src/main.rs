@@ -16,6 +16,7 @@
 mod convert;
 mod depth;
 mod eval;
+mod eval_args;
 mod export;
 mod infer;
 mod label_free;
@@ -45,7 +46,7 @@ enum Command {
     /// Disparity (and optionally depth, point cloud, visualisations) for stereo pairs.
     Infer(Box<infer::InferArgs>),
     /// Score a checkpoint on a benchmark with the benchmark's own metrics.
-    Eval(eval::EvalArgs),
+    Eval(eval_args::EvalArgs),
     /// Undistort and rectify stereo pairs from a rig's calibration (OpenCV, ROS, KITTI, Middlebury files).
     Rectify(rectify::RectifyArgs),
     /// Export the network as TorchScript (traced from the Rust network) or ONNX.
@@ -61,7 +62,14 @@ fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Doctor => println!("{}\n{}", smf_core::RuntimeInfo::query(), smf_core::cpu::CpuInfo::current().bf16_report()),
         Command::Infer(args) => infer::run(*args)?,
-        Command::Eval(args) => eval::run(args)?,
+        Command::Eval(args) => {
+            args.check()?;
+            if args.label_free {
+                label_free::run(&args)?
+            } else {
+                eval::run(args)?
+            }
+        }
         Command::Rectify(args) => rectify::run(args)?,
         Command::Convert(args) => convert::run(args)?,
         Command::Export(args) => export::run(*args)?,

@@ -322,22 +322,13 @@ fn torch_message(msg: &str) -> &str {
     m[..end].trim_end_matches("\")")
 }
 
-/// `[3, H, W]` float tensor of an RGB image in 0..1.
-pub fn image_tensor(what: &str, img: &Image) -> smf_core::Result<Tensor> {
-    if img.channels != 3 {
-        return Err(smf_core::Error::invalid(what, format!("expected an RGB image, got {} channels", img.channels)));
-    }
-    Ok(Tensor::f_from_slice(&img.to_chw())?.f_view([3, img.height as i64, img.width as i64])?)
-}
-
 fn to_map(t: &Tensor, width: usize, height: usize) -> smf_core::Result<DisparityMap> {
-    let data: Vec<f32> = Vec::try_from(t.f_to_kind(Kind::Float)?.f_flatten(0, -1)?.to_device(Device::Cpu))?;
-    Ok(DisparityMap::from_values(width, height, data))
+    Ok(DisparityMap::from_values(width, height, smf_stereo::predictor::to_vec(t)?))
 }
 
 /// Left-view disparity of a pair, and the right-view one when `right_view` is set.
 pub fn predict(p: &Predictor, left: &Image, right: &Image, right_view: bool) -> smf_core::Result<(DisparityMap, Option<DisparityMap>)> {
-    let (l, r) = (image_tensor("left image", left)?, image_tensor("right image", right)?);
+    let (l, r) = (left.rgb_tensor("left image")?, right.rgb_tensor("right image")?);
     let (w, h) = (left.width, left.height);
     if right_view {
         let (dl, dr) = p.predict_both(&l, &r)?;
@@ -350,7 +341,7 @@ pub fn predict(p: &Predictor, left: &Image, right: &Image, right_view: bool) -> 
 /// The left-view disparity of a pair and its confidence in (0, 1]
 /// ([`Predictor::predict_with_confidence`]).
 pub fn predict_with_confidence(p: &Predictor, left: &Image, right: &Image, left_right: bool) -> smf_core::Result<(DisparityMap, DisparityMap)> {
-    let (l, r) = (image_tensor("left image", left)?, image_tensor("right image", right)?);
+    let (l, r) = (left.rgb_tensor("left image")?, right.rgb_tensor("right image")?);
     let (d, c) = p.predict_with_confidence(&l, &r, left_right)?;
     Ok((to_map(&d, left.width, left.height)?, to_map(&c, left.width, left.height)?))
 }

@@ -1,6 +1,6 @@
 //! smf-core: what every smformer-rs crate shares — errors, device selection, typed configs,
 //! checkpoint reading with key remapping, crash-safe writes and tensor helpers (padding,
-//! disparity warping, ImageNet normalisation), plus the [`Backbone`] trait.
+//! disparity warping, stereo geometry, ImageNet normalisation), plus the [`Backbone`] trait.
 
 pub mod autocast;
 pub mod backbone;
@@ -10,6 +10,7 @@ pub mod cpu;
 pub mod device;
 pub mod error;
 pub mod fs;
+pub mod geometry;
 pub mod normalize;
 pub mod panic;
 pub mod profile;

@@ -1,8 +1,8 @@
 //! A training batch as plain buffers (built on loader worker threads), and its tensor form
-//! (built on the training thread by [`Batch::to_tensors`]).
+//! (built on the training thread by [`Batch::to_tensors`]); one image's tensor ([`Image::rgb_tensor`]).
 
 use crate::augment::AugmentedPair;
-use crate::{Crop, StereoSample};
+use crate::{Crop, Image, StereoSample};
 use smf_core::{Error, Result};
 use tch::{Device, Kind, Tensor};
 
@@ -143,5 +143,17 @@ impl Batch {
             nonocc: self.nonocc.as_deref().map(mask).transpose()?,
             occlusion: self.occlusion.as_deref().map(mask).transpose()?,
         })
+    }
+}
+
+/// Tensor form of one image.
+impl Image {
+    /// `[3, H, W]` float tensor (CPU) of an RGB image in 0..1; another channel count is an error
+    /// naming `what`.
+    pub fn rgb_tensor(&self, what: &str) -> Result<Tensor> {
+        if self.channels != 3 {
+            return Err(Error::invalid(what, format!("expected an RGB image, got {} channels", self.channels)));
+        }
+        Ok(Tensor::f_from_slice(&self.to_chw())?.f_view([3, self.height as i64, self.width as i64])?)
     }
 }

@@ -1,12 +1,14 @@
 //! L_ild, the image-level disparity difference loss (paper §3.4, Eq. sec3:eq3):
 //! `Smooth_L1(D_aug ⊙ M_v, D_L ⊙ M_v)`, with M_v the left-right check of Eq. sec3:lrc:
-//! D_R comes from the horizontally flipped, swapped pair ([`flip_for_right_view`],
-//! [`right_from_flipped`]); `e_warp = |d_l − d_r(x − d_l)|` and `M_v = [e_warp ≤ τ_warp]`
+//! D_R comes from the horizontally flipped, swapped pair ([`smf_core::geometry::right_view`]);
+//! `e_warp = |d_l − d_r(x − d_l)|` and `M_v = [e_warp ≤ τ_warp]`
 //! (τ_warp = 3 px), also 0 where `x − d_l` leaves the image. The mask carries no gradient.
 
 use crate::tensors::{dims4, disparity4, same_shape};
 use serde::{Deserialize, Serialize};
-use smf_core::{warp_right_to_left, Result};
+use smf_core::geometry::left_right_error;
+pub use smf_core::geometry::{flip_for_right_view, right_from_flipped};
+use smf_core::Result;
 use tch::{Reduction, Tensor};
 
 /// Hyper-parameters of L_ild.
@@ -27,16 +29,6 @@ impl Default for DisparityDifferenceConfig {
     }
 }
 
-/// The inputs of the right-view pass: `(flip(I_R), flip(I_L))` along the width, for `[B, C, H, W]`.
-pub fn flip_for_right_view(left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
-    Ok((right.f_flip([-1])?, left.f_flip([-1])?))
-}
-
-/// D_R from the disparity the network predicts on [`flip_for_right_view`]'s pair: flip it back.
-pub fn right_from_flipped(disp_of_flipped: &Tensor) -> Result<Tensor> {
-    Ok(disp_of_flipped.f_flip([-1])?)
-}
-
 /// M_v `[B, 1, H, W]` (0/1, detached): keeps left pixels whose disparity agrees with D_R at
 /// `x − d_l` to within `tau_warp` px. `d_left`, `d_right` are `[B, (1,) H, W]`, px.
 pub fn left_right_mask(d_left: &Tensor, d_right: &Tensor, tau_warp: f64) -> Result<Tensor> {
@@ -47,8 +39,8 @@ pub fn left_right_mask(d_left: &Tensor, d_right: &Tensor, tau_warp: f64) -> Resu
     let d_l = disparity4("left disparity", d_left, b, h, w)?.detach();
     let d_r = disparity4("right disparity", d_right, b, h, w)?.detach();
     tch::no_grad(|| {
-        let (d_r_at_l, in_view) = warp_right_to_left(&d_r, &d_l)?;
-        let consistent = (&d_l - d_r_at_l).abs().f_le(tau_warp)?;
+        let (e_warp, in_view) = left_right_error(&d_l, &d_r)?;
+        let consistent = e_warp.f_le(tau_warp)?;
         Ok(consistent.f_to_kind(in_view.kind())?.f_mul(&in_view)?)
     })
 }

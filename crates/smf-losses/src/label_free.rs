@@ -8,7 +8,8 @@ use crate::disparity_difference::left_right_mask;
 use crate::photometric::{photometric_loss, PhotometricConfig};
 use crate::smoothness::{smoothness_loss, DisparityScale, SmoothnessConfig};
 use crate::tensors::{dims4, disparity4};
-use smf_core::{warp_right_to_left, Result};
+use smf_core::geometry::left_right_error;
+use smf_core::Result;
 use tch::{Kind, Tensor};
 
 /// The left-right tolerance of the valid share (M_v's τ, §3.4), px.
@@ -54,8 +55,7 @@ pub fn label_free_metrics(left: &Tensor, right: &Tensor, d_left: &Tensor, d_righ
         let d_r = disparity4("right disparity", d_right, b, h, w)?.to_kind(Kind::Float);
         let value = |t: Tensor| t.f_double_value(&[]);
         let photometric = value(photometric_loss(left, right, &d_l, &PhotometricConfig::default())?)?;
-        let (d_r_at_l, in_view) = warp_right_to_left(&d_r, &d_l)?;
-        let err = (&d_l - d_r_at_l).abs();
+        let (err, in_view) = left_right_error(&d_l, &d_r)?;
         let in_view_px = value(in_view.sum(Kind::Double))?.max(1.0);
         let within = |tol: f64| -> Result<f64> { Ok(100.0 * value((err.le(tol).to_kind(Kind::Float) * &in_view).sum(Kind::Double))? / in_view_px) };
         let mask = left_right_mask(&d_l, &d_r, VALID_TOLERANCE_PX)?;

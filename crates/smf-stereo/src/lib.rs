@@ -32,6 +32,7 @@
 pub mod config;
 pub mod export;
 pub mod features;
+pub mod forward;
 pub mod head;
 pub mod hourglass;
 pub mod layers;

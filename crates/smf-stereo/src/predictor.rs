@@ -5,8 +5,10 @@
 
 use crate::model::SmFormer;
 use crate::config::StereoConfig;
+use crate::forward::infer_with_uncertainty;
 use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
-use smf_core::{imagenet_normalize, pad_to_multiple, Error, PadMode, Result};
+use smf_core::geometry::{left_right_error, right_view};
+use smf_core::{Error, Result};
 use std::path::Path;
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
@@ -97,9 +99,9 @@ pub fn rgb_tensor<T: RgbElement>(what: &str, buf: &[T], width: usize, height: us
     Ok(if T::SCALE == 1.0 { t.f_contiguous()? } else { t / T::SCALE })
 }
 
-/// A `[B, H, W]` (B = 1) map (a disparity, a confidence) as a row-major vector on the CPU.
+/// A `[B, H, W]` (B = 1) map (a disparity, a confidence) as a row-major `f32` vector on the CPU.
 pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
-    Ok(Vec::try_from(t.f_flatten(0, -1)?.to_device(Device::Cpu))?)
+    Ok(Vec::try_from(t.f_to_kind(Kind::Float)?.f_flatten(0, -1)?.to_device(Device::Cpu))?)
 }
 
 impl Predictor {
@@ -300,7 +302,7 @@ impl Predictor {
     pub fn predict_both(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = as_pair(left, right)?;
         let dl = self.run(&l, &r)?;
-        let dr = self.run(&r.flip([3]), &l.flip([3]))?.flip([2]);
+        let dr = right_view(|a, b| self.run(a, b), &l, &r)?;
         Ok((dl, dr))
     }
 
@@ -312,9 +314,9 @@ impl Predictor {
         let (l, r) = as_pair(left, right)?;
         let (dl, sigma) = self.run_full(&l, &r)?;
         let disagreement = if left_right {
-            let dr = self.run(&r.flip([3]), &l.flip([3]))?.flip([2]);
-            let (dr_at_l, in_view) = smf_core::warp_right_to_left(&dr.unsqueeze(1), &dl.unsqueeze(1))?;
-            let e = (dl.unsqueeze(1) - dr_at_l).abs() * &in_view + (in_view.ones_like() - &in_view);
+            let dr = right_view(|a, b| self.run(a, b), &l, &r)?;
+            let (e, in_view) = left_right_error(&dl, &dr)?;
+            let e = e * &in_view + (in_view.ones_like() - &in_view);
             Some(e.squeeze_dim(1))
         } else {
             None
@@ -359,22 +361,4 @@ impl Predictor {
         let up = |t: &Tensor| -> Result<Tensor> { Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)) };
         Ok((up(&d)?, up(&sigma)?))
     }
-}
-
-/// One eval-mode forward of `model` without autograd on RGB pairs in 0..1 `[B, 3, H, W]` already
-/// on the model's device, any size: normalise, zero-pad top/right to a multiple of 32, crop back.
-/// Returns `[B, H, W]` (px). [`Predictor`] adds input checks; the trainer's evaluation calls this.
-pub fn infer(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<Tensor> {
-    Ok(infer_with_uncertainty(model, left, right)?.0)
-}
-
-/// [`infer`], also returning the final stage's uncertainty ([`crate::StereoOutput::uncertainty`], px).
-pub fn infer_with_uncertainty(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
-    tch::no_grad(|| {
-        let prep = |x: &Tensor| pad_to_multiple(&imagenet_normalize(x), StereoConfig::INPUT_MULTIPLE, PadMode::Zero);
-        let (l, pad) = prep(left)?;
-        let (r, _) = prep(right)?;
-        let out = model.forward_t(&l, &r, false)?;
-        Ok((pad.unpad(&out.disparity), pad.unpad(&out.uncertainty)))
-    })
 }

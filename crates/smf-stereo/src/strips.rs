@@ -6,7 +6,7 @@
 //! aggregation's receptive field) would have reached across a cut.
 
 use crate::model::SmFormer;
-use crate::predictor::infer_with_uncertainty;
+use crate::forward::infer_with_uncertainty;
 use smf_core::{Error, Result};
 use tch::{Kind, Tensor};
 

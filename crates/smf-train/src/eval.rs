@@ -1,20 +1,19 @@
 //! Evaluation during and after training: the model's eval-mode prediction on whole images of a
 //! dataset with ground truth, scored with smf-data's devkit metrics (EPE, bad-2, D1).
 
+use smf_core::geometry::right_view;
 use smf_core::{Error, Result};
 use smf_data::metrics::{evaluate_map, EvalOptions, Metrics};
 use smf_data::{Dataset, Image, StereoSample};
 use smf_losses::LabelFreeMetrics;
+use smf_stereo::forward::infer;
+use smf_stereo::predictor::to_vec;
 use smf_stereo::SmFormer;
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
-/// `[1, 3, H, W]` float tensor of an RGB image in 0..1.
+/// `[1, 3, H, W]` float tensor of an RGB image in 0..1 on `device`.
 pub fn image_tensor(img: &Image, device: Device) -> Result<Tensor> {
-    if img.channels != 3 {
-        return Err(Error::invalid("image", format!("expected 3 channels, got {}", img.channels)));
-    }
-    let t = Tensor::f_from_slice(&img.to_chw())?.f_view([1, 3, img.height as i64, img.width as i64])?;
-    Ok(t.to_device(device))
+    Ok(img.rgb_tensor("image")?.f_unsqueeze(0)?.f_to_device(device)?)
 }
 
 /// What [`evaluate`] returns: pooled metrics, and the first image with its prediction (for the
@@ -49,20 +48,16 @@ pub enum Holes {
 /// Left-view disparity of one sample at full size, row-major.
 pub fn predict_sample(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<Vec<f32>> {
     let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
-    let pred = smf_stereo::predictor::infer(model, &l, &r)?;
+    let pred = infer(model, &l, &r)?;
     to_vec(&pred)
-}
-
-fn to_vec(pred: &Tensor) -> Result<Vec<f32>> {
-    Ok(Vec::try_from(pred.f_to_kind(Kind::Float)?.f_flatten(0, -1)?.to_device(Device::Cpu))?)
 }
 
 /// The left-view disparity and the label-free numbers of one sample (the right view by the flip
 /// trick, in eval mode like the left).
 pub fn label_free_sample(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<(Vec<f32>, LabelFreeMetrics)> {
     let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
-    let d_left = smf_stereo::predictor::infer(model, &l, &r)?;
-    let d_right = smf_stereo::predictor::infer(model, &r.flip([3]), &l.flip([3]))?.flip([2]);
+    let d_left = infer(model, &l, &r)?;
+    let d_right = right_view(|a, b| infer(model, a, b), &l, &r)?;
     let m = smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)?;
     Ok((to_vec(&d_left)?, m))
 }

@@ -2,7 +2,8 @@
 //! trainable feature extractor, shared cost head) and the key feature extractor ξ, an EMA copy of
 //! θ's feature extractor in its own `VarStore` (§3.3, Eq. sec3:eq1).
 
-use smf_core::{Error, Result};
+use smf_core::{Checkpoint, Result};
+use std::path::Path;
 use smf_losses::EmaEncoder;
 use smf_stereo::{FeatureNet, SmFormer, StereoConfig};
 use tch::nn::VarStore;
@@ -72,33 +73,24 @@ impl TrainNet {
         all
     }
 
-    /// Restore [`TrainNet::state`]; with `with_key = false` the key encoder is re-copied from the
-    /// query network (starting a new stage from weights only).
-    pub fn load_state(&self, get: &impl Fn(&str) -> Option<Tensor>, with_key: bool) -> Result<()> {
-        copy_into(&self.vs, "model", get, |n| self.model.loaded_with_backbone(n))?;
+    /// Restore [`TrainNet::state`] from the tensors `get` finds in the checkpoint `origin`; with
+    /// `with_key = false` the key encoder is re-copied from the query network (starting a new stage
+    /// from weights only).
+    pub fn load_state(&self, origin: &Path, get: &impl Fn(&str) -> Option<Tensor>, with_key: bool) -> Result<()> {
+        copy_into(&self.vs, origin, "model", get, |n| self.model.loaded_with_backbone(n))?;
         if with_key {
-            copy_into(&self.key_vs, "key", get, |_| false)
+            copy_into(&self.key_vs, origin, "key", get, |_| false)
         } else {
             self.ema.copy_from_online()
         }
     }
 }
 
-fn copy_into(vs: &VarStore, prefix: &str, get: &impl Fn(&str) -> Option<Tensor>, optional: impl Fn(&str) -> bool) -> Result<()> {
-    tch::no_grad(|| {
-        for (name, mut var) in vs.variables() {
-            let key = format!("{prefix}.{name}");
-            let Some(src) = get(&key) else {
-                if optional(&name) {
-                    continue; // a frozen backbone loaded from its own cached weights
-                }
-                return Err(Error::invalid("checkpoint", format!("{key} is missing")));
-            };
-            if src.size() != var.size() {
-                return Err(Error::shape(format!("checkpoint {key}"), format!("{:?}", var.size()), src.size()));
-            }
-            var.f_copy_(&src)?;
-        }
-        Ok(())
-    })
+/// Load the `{prefix}.{name}` tensors of `origin` into `vs` strictly ([`Checkpoint::load_into_except`]:
+/// a missing, mis-shaped, non-float or non-finite tensor is an error), except the variables
+/// `optional` accepts (a frozen backbone loaded from its own cached weights) may be absent.
+fn copy_into(vs: &VarStore, origin: &Path, prefix: &str, get: &impl Fn(&str) -> Option<Tensor>, optional: impl Fn(&str) -> bool) -> Result<()> {
+    let found = vs.variables().into_keys().filter_map(|name| get(&format!("{prefix}.{name}")).map(|t| (name, t)));
+    Checkpoint::from_tensors(origin, found).load_into_except(vs, optional)?;
+    Ok(())
 }

@@ -298,7 +298,7 @@ impl Trainer {
             eprintln!("{}: dropped {dropped} record(s) logged after step {step} (they are replayed now)", self.log.path().display());
         }
         let get = |k: &str| ck.tensors.get(k).map(Tensor::shallow_clone);
-        self.net.load_state(&get, true)?;
+        self.net.load_state(&path, &get, true)?;
         opt.load_state(|k| get(&format!("optim.{k}")))?;
         if stage == Stage::Finetune {
             let ck = smf_core::Checkpoint::from_tensors(&path, ck.tensors.iter().map(|(k, t)| (k.clone(), t.shallow_clone())));
@@ -592,5 +592,5 @@ pub fn load_weights(net: &TrainNet, path: &std::path::Path) -> Result<()> {
         let key = if prefixed { k.to_string() } else { k.trim_start_matches("model.").to_string() };
         ck.get(&key).map(Tensor::shallow_clone)
     };
-    net.load_state(&get, false).map_err(|e| Error::checkpoint(path, e.to_string()))
+    net.load_state(path, &get, false)
 }

@@ -1,0 +1,26 @@
+//! The bare eval-mode forward that [`crate::Predictor`] and [`crate::strips`] both run: ImageNet
+//! normalisation, zero padding at the top and right to a multiple of 32 (CFNet's KITTI protocol),
+//! the network without autograd, crop back.
+
+use crate::config::StereoConfig;
+use crate::model::SmFormer;
+use smf_core::{imagenet_normalize, pad_to_multiple, PadMode, Result};
+use tch::Tensor;
+
+/// One eval-mode forward of `model` without autograd on RGB pairs in 0..1 `[B, 3, H, W]` already
+/// on the model's device, any size: normalise, zero-pad top/right to a multiple of 32, crop back.
+/// Returns `[B, H, W]` (px). [`crate::Predictor`] adds input checks; the trainer's evaluation calls this.
+pub fn infer(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<Tensor> {
+    Ok(infer_with_uncertainty(model, left, right)?.0)
+}
+
+/// [`infer`], also returning the final stage's uncertainty ([`crate::StereoOutput::uncertainty`], px).
+pub fn infer_with_uncertainty(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+    tch::no_grad(|| {
+        let prep = |x: &Tensor| pad_to_multiple(&imagenet_normalize(x), StereoConfig::INPUT_MULTIPLE, PadMode::Zero);
+        let (l, pad) = prep(left)?;
+        let (r, _) = prep(right)?;
+        let out = model.forward_t(&l, &r, false)?;
+        Ok((pad.unpad(&out.disparity), pad.unpad(&out.uncertainty)))
+    })
+}
