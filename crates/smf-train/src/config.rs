@@ -58,6 +58,34 @@ pub struct StageConfig {
     #[serde(default)]
     pub batchnorm: BatchNormMode,
 }
+    /// Arithmetic of this stage's forward passes (`fp32`, or `bf16`: libtorch's autocast, with
+    /// float32 master weights, AdamW, EMA key encoder, key queue and losses). On the CPU bf16
+    /// needs native bf16 (AVX512_BF16 or AMX-BF16; [`TrainConfig::check_precision`]).
+    #[serde(default, skip_serializing_if = "Precision::is_fp32")]
+    pub precision: Precision,
+}
+
+/// The arithmetic of a stage's forward passes (`[<stage>] precision`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// float32 throughout.
+    #[default]
+    Fp32,
+    /// Forward passes under autocast to bfloat16 (convolutions and matrix products in bf16).
+    Bf16,
+}
+
+impl Precision {
+    /// Whether this is the default, float32.
+    pub fn is_fp32(&self) -> bool {
+        *self == Precision::Fp32
+    }
+
+    /// The autocast dtype (`None` for fp32).
+    pub fn autocast(self) -> Option<tch::Kind> {
+        (self == Precision::Bf16).then_some(tch::Kind::BFloat16)
+    }
 
 /// BatchNorm during training steps (`[<stage>] batchnorm`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -330,7 +358,20 @@ impl TrainConfig {
         self.augment.validate().map_err(|e| e.to_string())
     }
 
-    /// The configuration as TOML (written into the run folder and into checkpoints).
+    /// Refuse a bf16 stage on a CPU `device` whose CPU (`cpu`: [`smf_core::cpu::CpuInfo::current`]
+    /// outside tests) has no native bf16, naming the missing instructions.
+    pub fn check_precision(&self, device: tch::Device, cpu: &smf_core::cpu::CpuInfo) -> Result<()> {
+        if device.is_cuda() {
+            return Ok(());
+        }
+        for (name, stage) in [("pretrain", &self.pretrain), ("finetune", &self.finetune)] {
+            if stage.as_ref().is_some_and(|s| s.enabled && s.precision == Precision::Bf16) {
+                cpu.require_native_bf16(&format!("[{name}] precision = \"bf16\" on the CPU"))?;
+            }
+        }
+        Ok(())
+    }
+
     /// Every classical-matcher job this run needs: the fine-tuning pairs' teacher maps and the
     /// evaluation set's reference maps, without duplicates (what `cargo xtask teacher` runs).
     pub fn teacher_jobs(&self) -> Result<Vec<crate::eval::TeacherJob>> {

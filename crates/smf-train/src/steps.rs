@@ -4,6 +4,7 @@
 //! shared cost head, right view by the flip trick for the left-right check).
 
 use crate::network::{TrainNet, CONTRASTIVE_LEVEL};
+use smf_core::autocast::{fp32, Island};
 use smf_core::{imagenet_normalize, Result};
 use smf_losses::{
     disparity_difference_loss, flip_for_right_view, left_right_mask, photometric_loss_multi, smoothness_loss,
@@ -32,7 +33,7 @@ pub fn supervised_config(net: &TrainNet, cfg: &LossConfig) -> SupervisedConfig {
 pub fn supervised(net: &TrainNet, pair: Pair<'_>, gt: &Tensor, cfg: &LossConfig, bn_train: bool) -> Result<Objective> {
     let out = net.model.forward_maps(&imagenet_normalize(pair.left), &imagenet_normalize(pair.right), bn_train, true)?;
     let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
-    let loss = supervised_loss(maps, gt, &cfg.output_weights, &supervised_config(net, cfg))?;
+    let loss = fp32(Island::Losses, gt.device(), |f| supervised_loss(&casts(f, maps), gt, &cfg.output_weights, &supervised_config(net, cfg)))?;
     let value = loss.f_double_value(&[])?;
     Ok(Objective { total: loss, values: vec![("supervised", value), ("total", value)] })
 }
@@ -46,6 +47,11 @@ pub struct SelfSupervisedOutput {
     pub new_keys: Tensor,
     /// Fraction of pixels kept by the left-right check (M_v).
     pub valid_fraction: f64,
+}
+
+/// `ts` as [`fp32`] casts them.
+fn casts(f: smf_core::autocast::Fp32, ts: &[Tensor]) -> Vec<Tensor> {
+    ts.iter().map(|t| f.cast(t)).collect()
 }
 
 fn as_slices(v: &Option<(Vec<Tensor>, Vec<Tensor>)>) -> (Option<&[Tensor]>, Option<&[Tensor]>) {
@@ -104,27 +110,46 @@ pub fn self_supervised(
     let d_aug = net.model.head.forward_maps(&kl, &kr, size, bn_train, false)?.disparity;
     // right view by the flip trick, for the left-right check only
     let d_right = right_view_disparity(net, &ln, &rn, bn_train)?;
-    let d_left = &out.disparity;
-    let mask = left_right_mask(&d_left.detach(), &d_right, cfg.disparity_difference.tau_warp)?;
-    let valid_fraction = mask.f_mean(tch::Kind::Float)?.f_double_value(&[])?;
-    let flc = stereo_contrastive_loss(
-        (&fl.gwc[CONTRASTIVE_LEVEL], &fr.gwc[CONTRASTIVE_LEVEL]),
-        (&kl.gwc[CONTRASTIVE_LEVEL], &kr.gwc[CONTRASTIVE_LEVEL]),
-        queue,
-        &cfg.contrastive,
-        rng,
-    )?;
-    let terms = LossTerms {
-        photo: Some(photometric_loss_multi(standard.left, standard.right, maps, &cfg.output_weights, &cfg.photometric)?),
-        smooth: Some(smoothness_loss(d_left, standard.left, &cfg.smoothness)?),
-        contrastive: Some(flc.loss),
-        disparity_difference: Some(disparity_difference_loss(&d_aug, d_left, &mask, &cfg.disparity_difference)?),
-        teacher: match teacher {
-            Some(t) if cfg.weights.teacher > 0.0 => Some(teacher_loss(net, maps, t, cfg)?),
-            _ => None,
-        },
-    };
-    Ok(SelfSupervisedOutput { objective: terms.combine(&cfg.weights)?, new_keys: flc.new_keys, valid_fraction })
+    // the losses in float32 under autocast (the contrastive keys too, so the queue stays float32)
+    fp32(Island::Losses, ln.device(), |f| {
+        let [fl, fr, kl, kr] = [&fl, &fr, &kl, &kr].map(|p| f.cast(&p.gwc[CONTRASTIVE_LEVEL]));
+        let flc = stereo_contrastive_loss((&fl, &fr), (&kl, &kr), queue, &cfg.contrastive, rng)?;
+        let maps = casts(f, maps);
+        let d = Disparities { maps: &maps, left: &f.cast(&out.disparity), aug: &f.cast(&d_aug), right: &f.cast(&d_right) };
+        let (objective, valid_fraction) = d.objective(net, standard, flc.loss, teacher, cfg)?;
+        Ok(SelfSupervisedOutput { objective, new_keys: flc.new_keys, valid_fraction })
+    })
+}
+
+/// The disparities the self-supervised objective compares (float32).
+struct Disparities<'a> {
+    /// The standard branch's training maps.
+    maps: &'a [Tensor],
+    /// Its final left-view disparity D_L.
+    left: &'a Tensor,
+    /// The augmented branch's D_aug.
+    aug: &'a Tensor,
+    /// The right view's, for M_v.
+    right: &'a Tensor,
+}
+
+impl Disparities<'_> {
+    /// The λ-weighted objective (with the contrastive term `flc`) and the fraction M_v keeps.
+    fn objective(&self, net: &TrainNet, standard: Pair<'_>, flc: Tensor, teacher: Option<&Tensor>, cfg: &LossConfig) -> Result<(Objective, f64)> {
+        let mask = left_right_mask(&self.left.detach(), self.right, cfg.disparity_difference.tau_warp)?;
+        let valid_fraction = mask.f_mean(tch::Kind::Float)?.f_double_value(&[])?;
+        let terms = LossTerms {
+            photo: Some(photometric_loss_multi(standard.left, standard.right, self.maps, &cfg.output_weights, &cfg.photometric)?),
+            smooth: Some(smoothness_loss(self.left, standard.left, &cfg.smoothness)?),
+            contrastive: Some(flc),
+            disparity_difference: Some(disparity_difference_loss(self.aug, self.left, &mask, &cfg.disparity_difference)?),
+            teacher: match teacher {
+                Some(t) if cfg.weights.teacher > 0.0 => Some(teacher_loss(net, self.maps, t, cfg)?),
+                _ => None,
+            },
+        };
+        Ok((terms.combine(&cfg.weights)?, valid_fraction))
+    }
 }
 
 #[cfg(test)]

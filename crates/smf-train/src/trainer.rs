@@ -96,12 +96,19 @@ impl Trainer {
     pub fn new(cfg: TrainConfig, opts: RunOptions, stop: Arc<AtomicBool>) -> Result<Self> {
         // data-parallel when started with torchrun-style variables (`smf train --nproc N`)
         let dist = smf_dist::Dist::init_from_env_with(cfg.dist.clone().with_env_overrides()?)?;
+        Self::new_for_cpu(cfg, opts, stop, smf_core::cpu::CpuInfo::current())
+    }
+
+    /// [`Trainer::new`], judging `[<stage>] precision = "bf16"` on the CPU by `cpu` instead of this
+    /// machine's CPU: tests run bf16 steps on CPUs that only emulate it (slowly, but correctly).
+    pub fn new_for_cpu(cfg: TrainConfig, opts: RunOptions, stop: Arc<AtomicBool>, cpu: &smf_core::cpu::CpuInfo) -> Result<Self> {
         let device = match (&dist, cfg.device.resolve()?) {
             (Some(d), Device::Cuda(_)) => Device::Cuda(d.local_rank()),
             (_, dev) => dev,
         };
         let cores = std::thread::available_parallelism().map_or(1, usize::from);
         let (threads, warning) = crate::config::capped_threads(cfg.threads, cores);
+        cfg.check_precision(device, cpu)?;
         if let Some(w) = warning {
             eprintln!("{w}");
         }
@@ -404,7 +411,8 @@ impl Trainer {
             record.insert("alpha".into(), batch.alpha as f64);
         }
         let pair = Pair { left: &tb.left, right: &tb.right };
-        let (objective, new_keys) = match stage {
+        // the forward passes under the stage's autocast; backward, AdamW and the EMA in float32
+        let forward = || -> Result<_> { Ok(match stage {
             Stage::Pretrain => {
                 let gt = tb.disparity.as_ref().ok_or_else(|| Error::invalid(&batch.names[0], "pre-training needs ground-truth disparity"))?;
                 (steps::supervised(&self.net, pair, &gt.squeeze_dim(1), &self.cfg.losses, cfg.batchnorm.is_batch())?, None)
@@ -418,7 +426,8 @@ impl Trainer {
                 record.insert("valid_fraction".into(), out.valid_fraction);
                 (out.objective, Some(out.new_keys))
             }
-        };
+        }) };
+        let (objective, new_keys) = smf_core::autocast::maybe(self.device, cfg.precision.autocast(), forward)?;
         record.extend(objective.values.iter().map(|(k, v)| (k.to_string(), *v)));
         objective.total.backward();
         if !record["total"].is_finite() {
@@ -440,7 +449,7 @@ impl Trainer {
                 Some(d) => d.all_gather(&keys)?, // one queue, filled from every rank
                 None => keys,
             };
-            queue.enqueue(&keys)?;
+            queue.enqueue(&keys.f_to_kind(tch::Kind::Float)?)?;
         }
         Ok(record)
     }

@@ -1,10 +1,12 @@
 //! `--resume` continues exactly: on CPU with the same seed, the losses logged after resuming
 //! equal those of an uninterrupted run, through both stages (optimizer moments, EMA key encoder,
-//! key queue, data position and per-step randomness all come back from the checkpoint).
+//! key queue, data position and per-step randomness all come back from the checkpoint), in fp32
+//! and in bf16 (`[<stage>] precision = "bf16"`, run here on any CPU by vouching for its bf16).
 
 mod common;
 
-use common::config;
+use common::{config, config_with};
+use smf_core::cpu::CpuInfo;
 use smf_train::{RunOptions, Stage, TrainConfig, Trainer};
 use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
@@ -14,25 +16,25 @@ fn losses(reports: &[smf_train::StageReport], stage: Stage) -> Vec<HashMap<Strin
     reports.iter().filter(|r| r.stage == stage).flat_map(|r| r.losses.clone()).collect()
 }
 
-fn run(cfg: TrainConfig, resume: bool, max: Option<u64>) -> Vec<smf_train::StageReport> {
+fn run(cfg: TrainConfig, resume: bool, max: Option<u64>, cpu: &CpuInfo) -> Vec<smf_train::StageReport> {
     let opts = RunOptions { resume, quiet: true, max_steps_this_run: max };
-    Trainer::new(cfg, opts, Arc::new(AtomicBool::new(false))).unwrap().run().unwrap()
+    Trainer::new_for_cpu(cfg, opts, Arc::new(AtomicBool::new(false)), cpu).unwrap().run().unwrap()
 }
 
-#[test]
-fn resuming_reproduces_the_uninterrupted_losses() {
+/// An uninterrupted run of `make(dir, "full")` and the same run stopped after 3 steps of
+/// pre-training, then resumed twice, log the same losses; returns the uninterrupted run.
+fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &CpuInfo) -> Vec<smf_train::StageReport> {
     let dir = tempfile::tempdir().unwrap();
-    let full = run(config(dir.path(), "full"), false, None);
+    let full = run(make(dir.path(), "full"), false, None, cpu);
     assert_eq!(full.len(), 2);
     assert!(full.iter().all(|r| r.completed));
 
-    // the same run stopped after 3 steps of pre-training, then resumed twice
-    let cfg = config(dir.path(), "split");
-    let first = run(cfg.clone(), false, Some(3));
+    let cfg = make(dir.path(), "split");
+    let first = run(cfg.clone(), false, Some(3), cpu);
     assert_eq!(first.len(), 1);
     assert!(!first[0].completed && first[0].steps == 3);
-    let second = run(cfg.clone(), true, Some(3)); // finishes pre-training (1 step), 3 of fine-tuning
-    let third = run(cfg, true, None);
+    let second = run(cfg.clone(), true, Some(3), cpu); // finishes pre-training (1 step), 3 of fine-tuning
+    let third = run(cfg, true, None, cpu);
 
     let want_pre = losses(&full, Stage::Pretrain);
     let got_pre: Vec<_> = losses(&first, Stage::Pretrain).into_iter().chain(losses(&second, Stage::Pretrain)).collect();
@@ -52,4 +54,39 @@ fn resuming_reproduces_the_uninterrupted_losses() {
     }
     // the contrastive term is present in fine-tuning, so the queue and EMA were exercised
     assert!(want_fine.iter().all(|r| r.contains_key("contrastive")));
+    full
 }
+
+#[test]
+fn resuming_reproduces_the_uninterrupted_losses() {
+    resume_is_exact(config, CpuInfo::current());
+}
+
+/// Both stages in bf16: this machine's CPU is refused unless it has native bf16 (naming the
+/// instructions), a CPU vouched for runs them, resume is exact, and the first steps' losses stay
+/// near fp32's.
+#[test]
+fn bf16_stages_resume_exactly_and_stay_near_fp32() {
+    let bf16 = |dir: &std::path::Path, out: &str| config_with(dir, out, |t| t.replace("batch_size = 1\n", "batch_size = 1\nprecision = \"bf16\"\n"));
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = bf16(tmp.path(), "refused");
+    assert!(cfg.pretrain.as_ref().zip(cfg.finetune.as_ref()).is_some_and(|(p, f)| p.precision.autocast().is_some() && f.precision.autocast().is_some()));
+    if smf_core::cpu::native_bf16() != Some(true) {
+        let opts = RunOptions { quiet: true, ..Default::default() };
+        let err = Trainer::new(cfg, opts, Arc::new(AtomicBool::new(false))).unwrap_err().to_string();
+        assert!(err.contains("[pretrain] precision = \"bf16\"") && err.contains("native bfloat16"), "{err}");
+        assert!(smf_core::cpu::bf16_flags().iter().all(|f| err.contains(f)), "{err}");
+        assert!(!tmp.path().join("refused").exists(), "refused before the run folder is made");
+    }
+    let vouched = CpuInfo { model: Some("a CPU vouched for".into()), flags: Some(smf_core::cpu::bf16_flags().iter().map(|f| f.to_string()).collect()) };
+    let bf = resume_is_exact(bf16, &vouched);
+    let fp = run(config(tmp.path(), "fp32"), false, Some(1), CpuInfo::current());
+    let (a, b) = (losses(&bf, Stage::Pretrain)[0]["supervised"], losses(&fp, Stage::Pretrain)[0]["supervised"]);
+    eprintln!("first supervised loss: bf16 {a} fp32 {b} (relative {:.2e})", (a - b).abs() / b.abs());
+    assert!(a != b, "autocast changed the arithmetic ({a} vs {b})");
+    assert!((a - b).abs() <= BF16_LOSS_TOLERANCE * b.abs(), "bf16 {a} vs fp32 {b}");
+}
+
+/// The first pre-training step's supervised loss, bf16 against fp32, relative: measured 1.0e-2
+/// (451.0 vs 446.4) on this random `tiny` network; five times that.
+const BF16_LOSS_TOLERANCE: f64 = 0.05;
