@@ -68,6 +68,28 @@ fn bad_inputs_are_errors_naming_the_image() {
     assert!(e.contains("20x20") && e.contains("at least 64x64"), "{e}");
 }
 
+/// `with_max_disparity` clamps the left and the right view (the same network otherwise: the
+/// unclamped pixels do not move), and a clamp that is not a positive number is an error.
+#[test]
+fn the_maximum_disparity_clamps_both_views_and_nothing_else() {
+    let _serial = serial();
+    tch::manual_seed(0);
+    let (l, r) = (common::crop(&common::motorcycle("im0.png"), 96, 200), common::crop(&common::motorcycle("im1.png"), 96, 200));
+    let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
+    let (dl, dr) = p.predict_both(&l, &r).unwrap();
+    let m = dl.median().double_value(&[]);
+    let p = p.with_max_disparity(Some(m)).unwrap();
+    assert_eq!(p.max_disparity(), Some(m));
+    let (cl, cr) = p.predict_both(&l, &r).unwrap();
+    assert!(cl.allclose(&dl.clamp_max(m), 1e-6, 1e-5, false) && cr.allclose(&dr.clamp_max(m), 1e-6, 1e-5, false));
+    assert!(cl.max().double_value(&[]) <= m && cr.max().double_value(&[]) <= m);
+    assert!(dl.gt(m).any().int64_value(&[]) == 1, "the clamp had something to do");
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap().with_max_disparity(Some(bad)).unwrap_err().to_string();
+        assert!(e.contains("maximum disparity") && e.contains("positive"), "{bad}: {e}");
+    }
+}
+
 #[test]
 fn rgb_buffers_of_8_bit_and_float_values_give_one_disparity() {
     let _serial = serial();
