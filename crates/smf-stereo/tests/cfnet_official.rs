@@ -1,7 +1,8 @@
 //! The baseline against a PyTorch re-creation of the official CFNet (scripts/stereo_cfnet_names.py):
 //! its state dict, saved in the official nested DataParallel layout, loads strictly, and the Rust
 //! network reproduces the PyTorch outputs on a real Motorcycle crop in eval and training mode, at
-//! this machine's default thread count and at 1 and 4 threads (both sides at the same count).
+//! this machine's default thread count and at 1 and 4 threads (both sides at the same count), within
+//! bounds that widen where PyTorch's own outputs move between those thread counts.
 
 use smf_core::checkpoint::{Checkpoint, LoadMode, RenameRules};
 use smf_core::reference::run_script;
@@ -10,7 +11,7 @@ use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
 mod common;
-use common::{check_outputs, max_rel_err};
+use common::{check_outputs, max_rel_err, Spread};
 
 /// The official layout's state dict and reference outputs, made by PyTorch at `threads` intra-op
 /// threads, in `dir`.
@@ -24,7 +25,12 @@ fn reference(dir: &std::path::Path, threads: i32) -> Checkpoint {
 fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     let dir = tempfile::tempdir().unwrap();
     let default_threads = tch::get_num_threads();
-    let io = reference(dir.path(), default_threads);
+    // PyTorch's outputs at this machine's default thread count and at 1 and 4 (a workstation's
+    // count differs from this machine's); how far they move among themselves bounds ours
+    let counts = [default_threads, 1, 4];
+    let refs: Vec<Checkpoint> = counts.iter().map(|t| reference(&dir.path().join(format!("threads{t}")), *t)).collect();
+    let spread = Spread::between(&refs.iter().collect::<Vec<_>>());
+    let io = &refs[0];
 
     // PyTorch's default (contiguous) layout for bit-for-bit parity; channels-last is checked below
     let mut cfg = StereoConfig::preset("cfnet").unwrap();
@@ -32,22 +38,17 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     let vs = VarStore::new(Device::Cpu);
     let model = SmFormer::new(&vs.root(), &cfg, None).unwrap();
 
-    let mut ck = Checkpoint::open(dir.path().join("cfnet_official.pth")).unwrap();
+    let mut ck = Checkpoint::open(dir.path().join(format!("threads{default_threads}/cfnet_official.pth"))).unwrap();
     let (renamed, dropped) = ck.apply(&RenameRules::pytorch()).unwrap();
     assert!(!renamed.is_empty() && dropped.iter().all(|k| k.ends_with("num_batches_tracked")));
     let report = ck.load_into(&vs, LoadMode::Strict).unwrap_or_else(|e| panic!("{e}"));
     assert!(report.is_clean());
     assert_eq!(report.loaded, vs.variables().len());
     assert_eq!(report.loaded, 739 - dropped.len(), "every official tensor but num_batches_tracked has a variable");
-    check_outputs(&model, &io, "cfnet", default_threads, 1e-4);
-
-    // the same at 1 and at 4 threads (a workstation's count differs from this machine's)
-    for threads in [1, 4] {
-        let sub = dir.path().join(format!("threads{threads}"));
-        let io = reference(&sub, threads);
-        tch::set_num_threads(threads);
+    for (threads, io) in counts.iter().zip(&refs) {
+        tch::set_num_threads(*threads);
         ck.load_into(&vs, LoadMode::Strict).unwrap(); // the training-mode pass moved BatchNorm's running statistics
-        check_outputs(&model, &io, "cfnet", threads, 1e-4);
+        check_outputs(&model, io, "cfnet", *threads, 1e-4, &spread);
     }
     tch::set_num_threads(default_threads);
 
@@ -68,8 +69,24 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     // 0.964 on 2026-12-17 (a fresh .venv; with or without the batch-1 depth/width swap of
     // layers.rs), 0.941 after the gwc volume became a per-plane loop (same products and means,
     // another rounding of a few), above 0.99 before: the share depends on where this random
-    // network's hypotheses sit on a rounding edge, not on the maths, which pred2_s4 pins to 1e-3
-    assert!(close > 0.90, "{close}");
+    // network's hypotheses sit on a rounding edge, not on the maths, which pred2_s4 pins to 1e-3.
+    // Where PyTorch's own final map moves more between thread counts, that share is allowed twice.
+    let own = within(&refs, 0.01);
+    println!("parity cfnet_eval_pytorch_pred1_s2 fraction_within_0.01px_across_threads={own:.5}");
+    assert!(1.0 - close <= (0.10f64).max(2.0 * (1.0 - own)), "{close} (pytorch's own: {own})");
+}
+
+/// The smallest share of pixels on which every two of the references' final eval maps agree
+/// within `px`.
+fn within(refs: &[Checkpoint], px: f64) -> f64 {
+    let maps: Vec<&Tensor> = refs.iter().map(|r| r.get("eval.pred1_s2").unwrap()).collect();
+    let mut worst = 1.0f64;
+    for (i, a) in maps.iter().enumerate() {
+        for b in &maps[i + 1..] {
+            worst = worst.min((*a - *b).abs().le(px).to_kind(tch::Kind::Float).mean(tch::Kind::Float).double_value(&[]));
+        }
+    }
+    worst
 }
 
 #[test]

@@ -11,7 +11,7 @@ use tch::nn::VarStore;
 use tch::Device;
 
 mod common;
-use common::check_outputs;
+use common::{check_outputs, Spread};
 
 /// `preset` against the reference; `continuous_tol` bounds the continuous maps' relative error.
 fn reproduces(preset: &str, continuous_tol: f64) {
@@ -21,12 +21,16 @@ fn reproduces(preset: &str, continuous_tol: f64) {
     let mut cfg = StereoConfig::preset(preset).unwrap();
     cfg.cost.channels_last = false;
     reference::run(&cfg, dir.path(), 128, 256, threads).unwrap_or_else(|e| panic!("{preset}: {e}"));
+    // the same reference at another thread count: how far PyTorch moves on its own on this CPU
+    let other = dir.path().join("other_threads");
+    reference::run(&cfg, &other, 128, 256, if threads == 1 { 2 } else { 1 }).unwrap_or_else(|e| panic!("{preset}: {e}"));
     let vs = VarStore::new(Device::Cpu);
     let (stereo, vfm) = (dir.path().join(reference::STEREO_FILE), dir.path().join(reference::VFM_FILE));
     let model = reference::load(&vs, &cfg, &stereo, &vfm, |_| {}).unwrap_or_else(|e| panic!("{preset}: {e}"));
     assert!(model.backbone.is_some());
     let io = Checkpoint::open(dir.path().join(reference::IO_FILE)).unwrap();
-    check_outputs(&model, &io, &format!("smformer_{preset}"), threads, continuous_tol);
+    let spread = Spread::between(&[&io, &Checkpoint::open(other.join(reference::IO_FILE)).unwrap()]);
+    check_outputs(&model, &io, &format!("smformer_{preset}"), threads, continuous_tol, &spread);
 }
 
 /// The tiny random network amplifies float noise: in PyTorch alone, a 1e-6 relative perturbation of

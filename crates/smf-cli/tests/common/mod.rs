@@ -102,9 +102,13 @@ pub fn checkpoints() -> &'static Checkpoints {
     })
 }
 
-/// Run `smf` with `args`; one libtorch thread each, since the test harness runs several at once.
+/// The libtorch intra-op thread count of every `smf` these tests start (one each, since the test
+/// harness runs several at once), and of the in-process predictions they are compared with.
+pub const THREADS: i32 = 1;
+
+/// Run `smf` with `args` at [`THREADS`] libtorch threads.
 pub fn smf(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).env("OMP_NUM_THREADS", "1").output().unwrap()
+    Command::new(BIN).args(args).env("OMP_NUM_THREADS", THREADS.to_string()).output().unwrap()
 }
 
 pub fn stderr(o: &Output) -> String {
@@ -138,8 +142,13 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// The left-view disparity of a pair of images with the in-process tiny predictor.
+/// The left-view disparity of a pair of images with the in-process predictor `p`, computed at the
+/// binary's thread count: on an AVX-512 CPU oneDNN's convolutions sum in another order at another
+/// thread count, which a random-weight network turns into pixels, so a bit-level comparison of
+/// binary and library needs both at the same settings (the CPU's kernels are the same for both
+/// processes: they inherit one environment).
 pub fn library_prediction(p: &Predictor, left: &Image, right: &Image) -> DisparityMap {
+    tch::set_num_threads(THREADS);
     let t = |i: &Image| Tensor::from_slice(&i.to_chw()).view([3, i.height as i64, i.width as i64]);
     let d = p.predict(&t(left), &t(right)).unwrap();
     DisparityMap::from_values(left.width, left.height, Vec::try_from(d.flatten(0, -1)).unwrap())
