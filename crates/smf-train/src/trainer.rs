@@ -14,7 +14,7 @@ use crate::steps::{self, Pair};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use smf_core::{Error, Result};
-use smf_data::loader::{Loader, LoaderConfig, Position};
+use smf_data::loader::{Loader, LoaderConfig, Position, Stream};
 use smf_data::metrics::Metrics;
 use smf_losses::KeyQueue;
 use smf_stereo::StereoConfig;
@@ -314,79 +314,100 @@ impl Trainer {
         Ok(Some(ck.state))
     }
 
+    /// One stage: start (or resume) it, then steps with the periodic tasks until it is done or
+    /// asked to stop, then its final evaluation and checkpoint.
     fn run_stage(&mut self, stage: Stage, cfg: &StageConfig) -> Result<StageReport> {
+        let mut run = self.start_stage(stage, cfg)?;
+        while run.state.step < cfg.steps && !self.should_stop(run.ran)? {
+            self.train_step(stage, cfg, &mut run)?;
+            self.periodic(stage, cfg, &mut run)?;
+        }
+        self.finish_stage(stage, cfg, run)
+    }
+
+    /// The optimiser, key queue and position of `stage`: restored from its newest checkpoint
+    /// when resuming, else fresh (fine-tuning's key encoder ξ starting at the pre-trained θ).
+    fn start_stage(&mut self, stage: Stage, cfg: &StageConfig) -> Result<StageRun> {
         let mut opt = self.optimizer()?;
         let mut queue = self.queue()?;
         let restored = self.restore(stage, &mut opt, &mut queue)?;
         self.sync_weights()?;
         if stage == Stage::Finetune && restored.is_none() {
-            self.net.ema.copy_from_online()?; // ξ starts at the pre-trained θ
+            self.net.ema.copy_from_online()?;
         }
-        let mut state = restored.unwrap_or_else(|| self.fresh_state(stage));
+        let state = restored.unwrap_or_else(|| self.fresh_state(stage));
         let loader = self.loader(stage, cfg)?;
-        let mut report = StageReport { stage, steps: state.step, eval: None, losses: Vec::new(), completed: false, checkpoint: None };
-        let bar = self.progress(stage, cfg.steps, state.step);
-        let start = Position { epoch: state.epoch, batch: state.batch_in_epoch as usize };
-        let mut stream = loader.stream(start);
-        let (mut ran, mut applied) = (0u64, 0u64);
-        let first_steps = (cfg.steps - state.step.min(cfg.steps)).min(u64::from(MAX_SKIPPED_IN_A_ROW)).max(1);
-        let timer = std::time::Instant::now();
-        while state.step < cfg.steps {
-            if self.should_stop(ran)? {
-                break;
-            }
-            let t_wait = std::time::Instant::now();
-            let batch = stream.next().ok_or_else(|| Error::invalid("loader", "ended"))??;
-            let pos = loader.position_after(&batch);
-            let t_step = std::time::Instant::now();
-            let mut record = self.step(stage, cfg, &state, &batch, &mut opt, &mut queue)?;
-            // where the time goes: waiting for data vs computing the step
-            record.insert("data_s".into(), (t_step - t_wait).as_secs_f64());
-            record.insert("step_s".into(), t_step.elapsed().as_secs_f64());
-            state.skipped_in_a_row = if record.contains_key("skipped") { state.skipped_in_a_row + 1 } else { 0 };
-            applied += u64::from(!record.contains_key("skipped"));
-            // every step of this run skipped so far: a run that cannot start (lr far too large, a
-            // non-finite init) fails at once, even when the stage is shorter than the limit below
-            if applied == 0 && ran + 1 >= first_steps {
-                return Err(Error::invalid(
-                    format!("{} step {}", stage.name(), state.step),
-                    format!("the first {} step(s) of this run all had a non-finite loss or gradient and were skipped; stopping (lower the learning rate, check `init` and the data)", ran + 1),
-                ));
-            }
-            if state.skipped_in_a_row >= MAX_SKIPPED_IN_A_ROW {
-                return Err(Error::invalid(
-                    format!("{} step {}", stage.name(), state.step),
-                    format!("{MAX_SKIPPED_IN_A_ROW} steps in a row had a non-finite loss or gradient; stopping (lower the learning rate or check the data)"),
-                ));
-            }
-            state.step += 1;
-            (state.epoch, state.batch_in_epoch) = (pos.epoch, pos.batch as u64);
-            ran += 1;
-            let it_s = ran as f64 / timer.elapsed().as_secs_f64().max(1e-9);
-            self.log_step(stage, cfg, &state, &record, it_s)?;
-            bar.set_position(state.step);
-            bar.set_message(format!("loss {:.4}", record.get("total").copied().unwrap_or(f64::NAN)));
-            report.losses.push(record);
-            if state.step % cfg.checkpoint_every.max(1) == 0 && state.step < cfg.steps {
-                report.checkpoint = Some(self.save(&state, &opt, &queue, false)?);
-            }
-            if cfg.eval_every > 0 && state.step % cfg.eval_every == 0 && state.step < cfg.steps {
-                bar.suspend(|| self.evaluate(stage, &mut state)).map(drop)?;
-                if self.keeps_best() && state.best.is_some_and(|b| b.1 == state.step) {
-                    self.save(&state, &opt, &queue, true)?;
-                }
+        let stream = loader.stream(Position { epoch: state.epoch, batch: state.batch_in_epoch as usize });
+        Ok(StageRun {
+            guard: SkipGuard::new(cfg.steps - state.step.min(cfg.steps)),
+            bar: self.progress(stage, cfg.steps, state.step),
+            report: StageReport { stage, steps: state.step, eval: None, losses: Vec::new(), completed: false, checkpoint: None },
+            opt,
+            queue,
+            state,
+            loader,
+            stream,
+            ran: 0,
+            timer: std::time::Instant::now(),
+        })
+    }
+
+    /// One step of `run`: the next batch, [`Trainer::step`], the skip guard, the new position,
+    /// the log row and the progress bar.
+    fn train_step(&mut self, stage: Stage, cfg: &StageConfig, run: &mut StageRun) -> Result<()> {
+        let t_wait = std::time::Instant::now();
+        let batch = run.stream.next().ok_or_else(|| Error::invalid("loader", "ended"))??;
+        let pos = run.loader.position_after(&batch);
+        let t_step = std::time::Instant::now();
+        let result = self.step(stage, cfg, &run.state, &batch, &mut run.opt, &mut run.queue)?;
+        let record = result.record(t_step - t_wait, t_step.elapsed());
+        run.state.skipped_in_a_row = if result.applied { 0 } else { run.state.skipped_in_a_row + 1 };
+        run.guard.check(stage, &run.state)?;
+        run.state.step += 1;
+        (run.state.epoch, run.state.batch_in_epoch) = (pos.epoch, pos.batch as u64);
+        run.ran += 1;
+        let it_s = run.ran as f64 / run.timer.elapsed().as_secs_f64().max(1e-9);
+        self.log_step(stage, cfg, &run.state, &record, it_s)?;
+        run.bar.set_position(run.state.step);
+        run.bar.set_message(format!("loss {:.4}", result.total()));
+        run.report.losses.push(record);
+        Ok(())
+    }
+
+    /// The periodic tasks after a step: a checkpoint every `checkpoint_every` steps, an
+    /// evaluation (and the best checkpoint) every `eval_every`; at the stage's last step
+    /// [`Trainer::finish_stage`] does both.
+    fn periodic(&mut self, stage: Stage, cfg: &StageConfig, run: &mut StageRun) -> Result<()> {
+        let step = run.state.step;
+        if step >= cfg.steps {
+            return Ok(());
+        }
+        if step % cfg.checkpoint_every.max(1) == 0 {
+            run.report.checkpoint = Some(self.save(&run.state, &run.opt, &run.queue, false)?);
+        }
+        if cfg.eval_every > 0 && step % cfg.eval_every == 0 {
+            run.bar.suspend(|| self.evaluate(stage, &mut run.state)).map(drop)?;
+            if self.keeps_best() && run.state.best.is_some_and(|b| b.1 == step) {
+                self.save(&run.state, &run.opt, &run.queue, true)?;
             }
         }
-        bar.finish_and_clear();
-        report.steps = state.step;
-        report.completed = state.step >= cfg.steps;
+        Ok(())
+    }
+
+    /// The end of a stage: the final evaluation when it completed, and its last checkpoint (also
+    /// `<stage>-best` when it scored best, or always without best-keeping).
+    fn finish_stage(&mut self, stage: Stage, cfg: &StageConfig, mut run: StageRun) -> Result<StageReport> {
+        run.bar.finish_and_clear();
+        let mut report = run.report;
+        report.steps = run.state.step;
+        report.completed = run.state.step >= cfg.steps;
         if report.completed {
-            report.eval = self.evaluate(stage, &mut state)?;
+            report.eval = self.evaluate(stage, &mut run.state)?;
         }
         // without best-keeping (`[eval] keep_best = false`) the stage's last network is its "best"
         let evaluated = self.cfg.eval.as_ref().is_some_and(|e| e.enabled);
-        let is_best = evaluated && (!self.keeps_best() || state.best.is_some_and(|b| b.1 == state.step));
-        report.checkpoint = Some(self.save(&state, &opt, &queue, is_best)?);
+        let is_best = evaluated && (!self.keeps_best() || run.state.best.is_some_and(|b| b.1 == run.state.step));
+        report.checkpoint = Some(self.save(&run.state, &run.opt, &run.queue, is_best)?);
         Ok(report)
     }
 
@@ -398,7 +419,7 @@ impl Trainer {
         batch: &smf_data::batch::Batch,
         opt: &mut AdamW,
         queue: &mut KeyQueue,
-    ) -> Result<HashMap<String, f64>> {
+    ) -> Result<StepResult> {
         // all randomness of the step derives from (seed, stage, step): resume is exact
         let step_seed = self.cfg.seed.wrapping_mul(1_000_003).wrapping_add(state.step).wrapping_add((stage as u64) << 40);
         tch::manual_seed(step_seed as i64);
@@ -430,7 +451,7 @@ impl Trainer {
         let (objective, new_keys) = smf_core::autocast::maybe(self.device, cfg.precision.autocast(), forward)?;
         record.extend(objective.values.iter().map(|(k, v)| (k.to_string(), *v)));
         objective.total.backward();
-        if !record["total"].is_finite() {
+        if !objective.values.iter().any(|&(k, v)| k == "total" && v.is_finite()) {
             // a non-finite loss poisons this rank's gradients, so every rank skips the step together
             poison(&opt.grads());
         }
@@ -438,10 +459,9 @@ impl Trainer {
             d.all_reduce_grads(&self.net.vs)?;
         }
         let outcome = opt.step(lr);
-        record.insert("grad_norm".into(), outcome.grad_norm);
-        if !outcome.applied {
-            record.insert("skipped".into(), 1.0);
-            return Ok(record);
+        let result = StepResult { values: record, grad_norm: outcome.grad_norm, applied: outcome.applied };
+        if !result.applied {
+            return Ok(result);
         }
         if let Some(keys) = new_keys {
             self.net.ema.update(self.cfg.losses.contrastive.momentum)?;
@@ -451,7 +471,7 @@ impl Trainer {
             };
             queue.enqueue(&keys.f_to_kind(tch::Kind::Float)?)?;
         }
-        Ok(record)
+        Ok(result)
     }
 
     fn log_step(&mut self, stage: Stage, cfg: &StageConfig, state: &RunState, record: &HashMap<String, f64>, it_s: f64) -> Result<()> {
@@ -580,6 +600,75 @@ impl Trainer {
             crate::plot::draw(self.cfg.out_dir.join("eval.png"), "evaluation", &evals, false)?;
         }
         Ok(())
+    }
+}
+
+/// A stage in progress ([`Trainer::run_stage`]): its optimiser, key queue, position, data stream
+/// and skip guard, the steps this process ran, and the report so far.
+struct StageRun {
+    opt: AdamW,
+    queue: KeyQueue,
+    state: RunState,
+    loader: Loader,
+    stream: Stream,
+    bar: ProgressBar,
+    guard: SkipGuard,
+    ran: u64,
+    timer: std::time::Instant,
+    report: StageReport,
+}
+
+/// The one rule for skipped (non-finite) steps: a stage stops with an error once
+/// `skipped_in_a_row` reaches [`MAX_SKIPPED_IN_A_ROW`], or every step left in the stage when this
+/// run started, if fewer (so a short stage that cannot train at all fails instead of ending).
+struct SkipGuard {
+    limit: u32,
+}
+
+impl SkipGuard {
+    fn new(steps_left: u64) -> Self {
+        Self { limit: steps_left.clamp(1, u64::from(MAX_SKIPPED_IN_A_ROW)) as u32 }
+    }
+
+    fn check(&self, stage: Stage, state: &RunState) -> Result<()> {
+        if state.skipped_in_a_row < self.limit {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            format!("{} step {}", stage.name(), state.step),
+            format!("{} step(s) in a row had a non-finite loss or gradient and were skipped; stopping (lower the learning rate, check `init` and the data)", state.skipped_in_a_row),
+        ))
+    }
+}
+
+/// What one optimisation step did ([`Trainer::step`]).
+struct StepResult {
+    /// Logged values by name: `lr`, each loss term and `total`; `alpha` and `valid_fraction` when
+    /// fine-tuning.
+    values: HashMap<String, f64>,
+    /// The gradient norm before clipping (not finite when the step was skipped).
+    grad_norm: f64,
+    /// False when every rank skipped the step (a non-finite loss or gradient).
+    applied: bool,
+}
+
+impl StepResult {
+    /// The total loss (NaN when the objective has none).
+    fn total(&self) -> f64 {
+        self.values.get("total").copied().unwrap_or(f64::NAN)
+    }
+
+    /// The log row: the values, `grad_norm`, `skipped = 1` for a skipped step, and where the time
+    /// went (`data_s` waiting for the batch, `step_s` computing the step).
+    fn record(&self, data: std::time::Duration, step: std::time::Duration) -> HashMap<String, f64> {
+        let mut r = self.values.clone();
+        r.insert("grad_norm".into(), self.grad_norm);
+        if !self.applied {
+            r.insert("skipped".into(), 1.0);
+        }
+        r.insert("data_s".into(), data.as_secs_f64());
+        r.insert("step_s".into(), step.as_secs_f64());
+        r
     }
 }
 
