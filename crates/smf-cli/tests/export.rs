@@ -1,7 +1,9 @@
-//! `smf export`: the TorchScript module traced from the Rust network reproduces `smf infer` under
-//! `torch.jit.load` in the `.venv` on a real Motorcycle crop with the shipped `dinov2_vit_s`
-//! weights, and so does its ONNX conversion under onnxruntime; bad sizes and outputs are clear
-//! errors.
+//! `smf export` with the shipped `dinov2_vit_s` weights: the TorchScript module traced from the Rust
+//! network reproduces `smf infer` under `torch.jit.load` in the `.venv` (checked by `smf export`
+//! itself on the default photo-textured synthetic scene, then here on a real Motorcycle crop), and
+//! its ONNX conversion, checked by `smf export` on that real crop (`--check-left/--check-right`),
+//! reproduces it under onnxruntime. An export that departs from `smf infer` is refused with both
+//! numbers and leaves no file; bad sizes, check pairs and outputs are clear errors.
 
 mod common;
 
@@ -10,15 +12,20 @@ use smf_core::reference::run_script;
 use smf_data::Crop;
 use std::collections::HashMap;
 
+/// The `key=value` fields of the first line of `text` starting with `prefix`.
+fn fields(text: &str, prefix: &str) -> HashMap<String, String> {
+    let line = text.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix:?} line in {text}"));
+    line.split_whitespace().filter_map(|kv| kv.split_once('=')).map(|(k, v)| (k.to_string(), v.to_string())).collect()
+}
+
 fn check(model: &std::path::Path, p: &Pair, reference: &std::path::Path) -> HashMap<String, String> {
     let out = run_script("export_check.py", &[s(model), s(&p.left), s(&p.right), s(reference)]).unwrap();
     println!("{}", out.trim());
-    let line = out.lines().find(|l| l.starts_with("export ")).unwrap();
-    line.split_whitespace().skip(1).map(|kv| kv.split_once('=').unwrap()).map(|(k, v)| (k.to_string(), v.to_string())).collect()
+    fields(&out, "export ")
 }
 
 fn num(m: &HashMap<String, String>, k: &str) -> f64 {
-    m[k].parse().unwrap()
+    m[k].parse().unwrap_or_else(|_| panic!("{k} in {m:?}"))
 }
 
 #[test]
@@ -29,20 +36,49 @@ fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
     let net = ["--checkpoint", s(&shipped), "--device", "cpu"];
     ok(&[&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&reference)][..], &net].concat());
     let size = ["--height", "128", "--width", "256"];
-    ok(&[&["export", "--format", "torchscript", "--out", s(&ts)][..], &size, &net].concat());
+    let (_, stderr) = ok(&[&["export", "--format", "torchscript", "--out", s(&ts)][..], &size, &net].concat());
+    assert!(stderr.contains("TorchScript export vs smf infer on a 256x128 synthetic scene photo-textured") && stderr.contains("batch 1"), "{stderr}");
     let m = check(&ts, &p, &reference);
     assert_eq!(m["runtime"], "torchscript");
     assert!(num(&m, "max_rel_err") <= 1e-5, "{m:?}");
 
     let onnx = p.dir.join("m.onnx");
-    let (_, stderr) = ok(&[&["export", "--format", "onnx", "--out", s(&onnx)][..], &size, &net].concat());
-    assert!(stderr.contains("onnx opset=18"), "{stderr}");
+    let pair = ["--check-left", s(&p.left), "--check-right", s(&p.right)];
+    let (_, stderr) = ok(&[&["export", "--format", "onnx", "--out", s(&onnx)][..], &size, &pair, &net].concat());
+    // what smf export measured on the real crop: every float op against libtorch on the same integer
+    // hypotheses, and no hypothesis that rounding cannot explain
+    let r = fields(&stderr, "onnx opset=18");
+    assert!(num(&r, "same_hypotheses_err") <= 0.05 && r["unexplained"] == "0", "{r:?}");
     let m = check(&onnx, &p, &reference);
     assert_eq!(m["runtime"], "onnxruntime");
-    assert!(num(&m, "max_rel_err") <= 1e-4, "{m:?}");
+    assert_eq!(num(&m, "max_abs_err"), num(&r, "max_abs_err"), "{m:?} {r:?}");
+    // on this crop no hypothesis lies within onnxruntime's rounding of an integer on the CPUs we
+    // ran (a stated exception, not a bound: README, Deploy)
+    if r["hypotheses_differ"].starts_with("0/") {
+        assert!(num(&m, "max_abs_err") <= 0.05, "{m:?}");
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(&p.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn an_export_that_departs_from_smf_infer_is_refused_and_bad_arguments_are_clear_errors() {
+    let p = write_crop(&scratch().join("refused"), Crop { x: 300, y: 200, width: 256, height: 128 });
+    let shipped = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
+    let net = ["--checkpoint", s(&shipped), "--device", "cpu"];
+    let size = ["--height", "128", "--width", "256"];
+    let pair = ["--check-left", s(&p.left), "--check-right", s(&p.right)];
+    let ts = p.dir.join("m.pt");
+    // `smf infer --max-disp 32` clamps the prediction; the traced graph does not, so on this crop
+    // (disparities beyond 32 px) the export departs from it
+    fails(&[&["export", "--format", "torchscript", "--max-disp", "32", "--out", s(&ts)][..], &size, &pair, &net].concat(), &["TorchScript export differs from `smf infer` by", "more than the 0.05 px bound", "m.pt not written"]);
+    assert!(!ts.exists());
     let leftovers: Vec<_> = std::fs::read_dir(&p.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 
+    let small = small_pair();
+    fails(&[&["export", "--format", "torchscript", "--out", s(&ts), "--check-left", s(&small.left), "--check-right", s(&small.right)][..], &size, &net].concat(), &["--check-left", "189x128", "256x128"]);
     fails(&[&["export", "--format", "torchscript", "--height", "100", "--width", "256", "--out", s(&ts)][..], &net].concat(), &["--height 100", "multiples of 32"]);
     fails(&[&["export", "--format", "torchscript", "--out", s(&p.dir.join("m.onnx"))][..], &size, &net].concat(), &["m.onnx", ".pt"]);
+    assert!(!ts.exists());
 }

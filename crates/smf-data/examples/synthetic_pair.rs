@@ -15,21 +15,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let out = PathBuf::from(&args[0]);
     let (width, height, max) = (args[1].parse()?, args[2].parse()?, args[3].parse::<f32>()?);
-    let cfg = SyntheticConfig {
-        width,
-        height,
-        min_disparity: (max / 100.0).max(0.5),
-        max_disparity: max,
-        objects: 10,
-        slanted_fraction: 0.6,
-        curved_fraction: 0.3,
-        thin_structures: 3,
-        textures: args.get(4).map(PathBuf::from),
-        lighting: 0.1,
-        noise: 0.01,
-        seed: args.get(5).map(|s| s.parse()).transpose()?.unwrap_or(777),
-        length: 1,
-    };
+    let seed = args.get(5).map(|s| s.parse()).transpose()?.unwrap_or(777);
+    let cfg = SyntheticConfig::test_scene(width, height, max, args.get(4).map(PathBuf::from), seed);
     let s = Generator::new(cfg)?.render(0);
     std::fs::create_dir_all(&out)?;
     write_png8(out.join("im0.png"), &s.left)?;

@@ -72,6 +72,27 @@ impl Default for SyntheticConfig {
 }
 
 impl SyntheticConfig {
+    /// One realistic test scene of `width × height` with disparities up to `max_disparity`: 10
+    /// objects and 3 thin bars, slanted and curved surfaces, per-view lighting and noise, painted
+    /// with the photographs of `textures` (gratings without); scene `seed`.
+    pub fn test_scene(width: usize, height: usize, max_disparity: f32, textures: Option<PathBuf>, seed: u64) -> Self {
+        Self {
+            width,
+            height,
+            min_disparity: (max_disparity / 100.0).max(0.5),
+            max_disparity,
+            objects: 10,
+            slanted_fraction: 0.6,
+            curved_fraction: 0.3,
+            thin_structures: 3,
+            textures,
+            lighting: 0.1,
+            noise: 0.01,
+            seed,
+            length: 1,
+        }
+    }
+
     fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(Error::invalid("synthetic config", m));
         if self.width < 8 || self.height < 8 {
