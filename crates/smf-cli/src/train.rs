@@ -10,7 +10,8 @@ use std::sync::Arc;
 /// Arguments of `smf train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// TOML merged over the defaults (only the keys you change; `--print-defaults` shows them all).
+    /// TOML merged over the defaults (only the keys you change; `--print-defaults` shows the
+    /// defaults, `--print-config` the merged result).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Continue from the newest checkpoints in the run folder.
@@ -28,6 +29,10 @@ pub struct TrainArgs {
     /// Print the default configuration and exit.
     #[arg(long)]
     pub print_defaults: bool,
+    /// Print the effective configuration (the defaults, `--config` merged over them, then
+    /// `--out-dir` and `--device`: what the run would use) as TOML, and exit.
+    #[arg(long)]
+    pub print_config: bool,
     /// Print the classical-matcher jobs the config needs (teacher and reference maps), one
     /// `left<TAB>right<TAB>out<TAB>max_disp` line each, and exit (`cargo xtask teacher` runs them).
     #[arg(long)]
@@ -73,7 +78,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         print!("{}", TrainConfig::default_toml());
         return Ok(());
     }
-    if args.nproc > 1 && std::env::var_os("WORLD_SIZE").is_none() {
+    if args.nproc > 1 && !args.print_config && std::env::var_os("WORLD_SIZE").is_none() {
         return launch(args.nproc);
     }
     let mut cfg = TrainConfig::load(args.config.as_deref())?;
@@ -88,6 +93,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     if let Some(d) = args.device {
         cfg.device = d.parse()?;
+    }
+    if args.print_config {
+        print!("{}", cfg.to_toml()?);
+        return Ok(());
     }
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

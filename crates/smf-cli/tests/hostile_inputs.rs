@@ -97,8 +97,8 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     let p = small_pair();
     let (w, h) = (p.crop.width, p.crop.height);
 
-    // --- a full disk (a file-size limit: the write fails with EFBIG) keeps the old output; a
-    // PNG smaller than the encoder's 8 KiB write buffer used to be cut short with exit status 0 ---
+    // --- a full disk (a file-size limit: the write fails with EFBIG) keeps the earlier output and
+    // fails, also for a PNG smaller than the encoder's 8 KiB write buffer ---
     let d = case_dir("full_disk");
     let small = smf_data::Crop { x: 0, y: 0, width: 64, height: 64 };
     for (src, dst) in [(&p.left, "l64.png"), (&p.right, "r64.png")] {

@@ -325,8 +325,7 @@ mod tests {
     }
 
     /// §3.3: negatives are the non-matching points of the 50×50 window, so offsets on the anchor's
-    /// own row or column are drawn as often as any other (the old sampler never drew them), and the
-    /// draw is uniform over the window minus the 3×3 matching square.
+    /// own row or column are drawn as often as any other, and the draw is uniform over the window minus the 3×3 matching square.
     #[test]
     fn negatives_cover_the_anchors_row_and_column_uniformly() {
         let cfg = ContrastiveConfig { anchors_per_image: 0, in_image_negatives: 400, ..Default::default() };

@@ -120,7 +120,7 @@ impl LossConfig {
 /// The terms of one step; a term left `None` (e.g. L_flc before the key encoder exists) is skipped.
 #[derive(Debug, Default)]
 pub struct LossTerms {
-    /// L_photo (already summed over the outputs with the output weights).
+    /// L_photo (already the weighted mean over the outputs, [`crate::photometric_loss_multi`]).
     pub photo: Option<Tensor>,
     /// L_s.
     pub smooth: Option<Tensor>,

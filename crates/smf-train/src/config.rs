@@ -10,8 +10,9 @@ use smf_data::spec::DataSpec;
 use smf_losses::LossConfig;
 use std::path::{Path, PathBuf};
 
-/// The embedded defaults: pre-train `tiny` on synthetic scenes, fine-tune it self-supervised on
-/// the real Motorcycle pair, evaluate on its ground truth.
+/// The embedded defaults, the main job (`configs/train/default.toml`): start from the shipped
+/// pre-trained `dinov2_vit_s`, fine-tune it self-supervised (with the SGBM teacher) on the real
+/// Motorcycle pair, evaluate on its ground truth.
 const DEFAULT_TOML: &str = include_str!("../../../configs/train/default.toml");
 
 /// One stage (§4.1): what it trains on and for how long.
@@ -57,7 +58,6 @@ pub struct StageConfig {
     /// from, unchanged).
     #[serde(default)]
     pub batchnorm: BatchNormMode,
-}
     /// Arithmetic of this stage's forward passes (`fp32`, or `bf16`: libtorch's autocast, with
     /// float32 master weights, AdamW, EMA key encoder, key queue and losses). On the CPU bf16
     /// needs native bf16 (AVX512_BF16 or AMX-BF16; [`TrainConfig::check_precision`]).
@@ -86,6 +86,7 @@ impl Precision {
     pub fn autocast(self) -> Option<tch::Kind> {
         (self == Precision::Bf16).then_some(tch::Kind::BFloat16)
     }
+}
 
 /// BatchNorm during training steps (`[<stage>] batchnorm`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -392,6 +393,7 @@ impl TrainConfig {
         Ok(jobs)
     }
 
+    /// The configuration as TOML (written into the run folder and into checkpoints).
     pub fn to_toml(&self) -> Result<String> {
         let text = smf_core::config::to_toml(self)?;
         // merged over the defaults again, an absent `init` would inherit the main job's
@@ -504,8 +506,8 @@ mod tests {
         assert!(n >= 3);
     }
 
-    /// §3.4: a stage without `occlusion_ramp_steps` still ramps α (it used to read 0 and jump to
-    /// the maximum after one step); an explicit value wins, and 0 switches the curriculum off.
+    /// §3.4: a stage without `occlusion_ramp_steps` still ramps α (it does not jump to the maximum
+    /// after one step); an explicit value wins, and 0 switches the curriculum off.
     #[test]
     fn a_missing_occlusion_ramp_defaults_to_the_first_learning_rate_phase() {
         let stage = |extra: &str| {
