@@ -11,6 +11,7 @@ KITTI calib_cam_to_cam.txt whose cameras 02/03 form the rig (kitti_cam_to_cam.tx
 import json, os, sys
 import numpy as np
 import cv2
+from opencv_rig import write_rig
 
 out = sys.argv[1]
 os.makedirs(out, exist_ok=True)
@@ -52,20 +53,9 @@ for i, (name, c, alpha) in enumerate(cases):
 
 # case 0 as the calibration files people have
 c = cases[0][1]
-def write_opencv(path, size_key=None, size_shape=None):
-    """stereoCalibrate's output as cv2.FileStorage writes it; the image size as a [w, h] sequence,
-    or (size_shape) as a numpy array, which FileStorage stores as an !!opencv-matrix."""
-    fs = cv2.FileStorage(path, cv2.FILE_STORAGE_WRITE)
-    for k in ("K1", "D1", "K2", "D2", "R", "T"):
-        fs.write(k, c[k].reshape(1, -1) if k.startswith("D") else c[k].reshape(3, -1))
-    if size_shape is None:
-        fs.startWriteStruct("imageSize", cv2.FileNode_SEQ | cv2.FileNode_FLOW)
-        fs.write("", W)
-        fs.write("", H)
-        fs.endWriteStruct()
-    else:
-        fs.write(size_key, np.array([W, H], dtype=np.int32).reshape(size_shape))
-    fs.release()
+def write_opencv(path, size_key="imageSize", size_shape=None):
+    mats = [(k, c[k].reshape(1, -1) if k.startswith("D") else c[k].reshape(3, -1)) for k in ("K1", "D1", "K2", "D2", "R", "T")]
+    write_rig(path, mats, W, H, size_key, size_shape)
 
 
 for ext in ("yml", "xml"):

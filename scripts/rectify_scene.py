@@ -5,12 +5,14 @@ A fronto-parallel plane (fronto-parallel in the *rectified* frame of cv2.stereoR
 with TEXTURE, at depth Z0, seen by two distorted cameras (plumb-bob) whose right camera is turned
 by about 2 degrees. Each pixel's ray comes from cv2.undistortPoints iterated (converged, not smf's
 code), is intersected with the plane and reads the texture. Writes OUT_DIR/left.png, right.png,
-the rig as cv2.FileStorage YAML (rig.yml) and prints JSON {z0, disparity, baseline, f, width,
+the rig as cv2.FileStorage YAML (rig.yml; also rig_numpy_size.yml/.xml with the image size
+written as a numpy array) and prints JSON {z0, disparity, baseline, f, width,
 height}: after rectification every pixel has disparity -P2[0][3]/Z0. --vertical writes a rig
 with a vertical baseline (vertical.yml) instead of rendering."""
 import json, os, sys
 import numpy as np
 import cv2
+from opencv_rig import write_rig
 
 tex_path, out = sys.argv[1], sys.argv[2]
 os.makedirs(out, exist_ok=True)
@@ -23,15 +25,9 @@ R, _ = cv2.Rodrigues(np.array([0.012, np.deg2rad(2.0), -0.006]))
 T = np.array([[-0.2], [0.003], [0.004]])
 
 
-def save(name, t):
-    fs = cv2.FileStorage(os.path.join(out, name), cv2.FILE_STORAGE_WRITE)
-    for k, v in (("K1", K1), ("D1", D1.reshape(1, -1)), ("K2", K2), ("D2", D2.reshape(1, -1)), ("R", R), ("T", t)):
-        fs.write(k, v)
-    fs.startWriteStruct("imageSize", cv2.FileNode_SEQ | cv2.FileNode_FLOW)
-    fs.write("", W)
-    fs.write("", H)
-    fs.endWriteStruct()
-    fs.release()
+def save(name, t, size_key="imageSize", size_shape=None):
+    mats = (("K1", K1), ("D1", D1.reshape(1, -1)), ("K2", K2), ("D2", D2.reshape(1, -1)), ("R", R), ("T", t))
+    write_rig(os.path.join(out, name), mats, W, H, size_key, size_shape)
 
 
 if "--vertical" in sys.argv:
@@ -66,5 +62,7 @@ right = render(K2, D2, R1 @ R.T, c2)
 cv2.imwrite(os.path.join(out, "left.png"), np.clip(left, 0, 255).round().astype(np.uint8))
 cv2.imwrite(os.path.join(out, "right.png"), np.clip(right, 0, 255).round().astype(np.uint8))
 save("rig.yml", T)
+save("rig_numpy_size.yml", T, "image_size", (1, 2))
+save("rig_numpy_size.xml", T, "imageSize", (2, 1))
 print(json.dumps({"z0": Z0, "disparity": float(-P2[0, 3] / Z0), "baseline": float(-P2[0, 3] / P2[0, 0]), "f": float(P1[0, 0]),
                   "width": W, "height": H}))

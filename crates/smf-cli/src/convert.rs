@@ -32,6 +32,18 @@ pub struct ConvertArgs {
     /// `smf infer --checkpoint` and `init =` find the network without `--config`).
     #[arg(long, requires = "config")]
     pub without_backbone: bool,
+    /// The entry of a .pth/.tar/.ckpt that holds the state dict, when it is not one of the usual
+    /// names (state_dict, model, model_state_dict, module, net) or another entry comes first.
+    #[arg(long)]
+    pub state_dict_key: Option<String>,
+}
+
+/// The checkpoint of `--input`, its state dict taken from `--state-dict-key` where given.
+fn open_input(a: &ConvertArgs) -> Result<Checkpoint> {
+    match a.state_dict_key.as_deref() {
+        Some(k) => Checkpoint::open_with_key(&a.input, Some(k)).with_context(|| format!("--state-dict-key {k}")),
+        None => Ok(Checkpoint::open(&a.input)?),
+    }
 }
 
 fn print_lists(renamed: &[(String, String)], dropped: &[String]) {
@@ -48,7 +60,7 @@ fn print_lists(renamed: &[(String, String)], dropped: &[String]) {
 /// Official foundation-model weights → our encoder names.
 fn convert_vfm(a: &ConvertArgs, preset: &str) -> Result<()> {
     let cfg = VfmConfig::preset(preset).with_context(|| format!("--model {preset}"))?;
-    let src = Checkpoint::open(&a.input)?;
+    let src = open_input(a)?;
     let layout = detect_layout(&src);
     let rules = rules_for(&layout, &cfg)?;
     let renamed: Vec<(String, String)> = src
@@ -58,8 +70,18 @@ fn convert_vfm(a: &ConvertArgs, preset: &str) -> Result<()> {
             _ => None,
         })
         .collect();
+    // the converter reads a file: with --state-dict-key, the chosen state dict as a plain one
+    let tmp = tempfile::tempdir().context("creating a temporary folder")?;
+    let input = match &a.state_dict_key {
+        Some(_) => {
+            let plain = tmp.path().join(a.input.file_stem().map_or("input".into(), |s| s.to_os_string())).with_extension("safetensors");
+            src.save_safetensors(&plain)?;
+            plain
+        }
+        None => a.input.clone(),
+    };
     drop(src);
-    let report = convert_checkpoint(&a.input, &a.output, &cfg).with_context(|| format!("converting {} for {preset}", a.input.display()))?;
+    let report = convert_checkpoint(&input, &a.output, &cfg).with_context(|| format!("converting {} for {preset}", a.input.display()))?;
     println!("layout {:?}", report.layout);
     print_lists(&renamed, &report.dropped);
     println!("wrote {} tensors to {}", report.written, report.output.display());
@@ -70,7 +92,7 @@ fn convert_vfm(a: &ConvertArgs, preset: &str) -> Result<()> {
 fn convert_stereo(a: &ConvertArgs, config: &str) -> Result<()> {
     let cfg = StereoConfig::resolve(config).with_context(|| format!("--config {config}"))?;
     let predictor = Predictor::new(&cfg, tch::Device::Cpu)?;
-    let s = model::load_weights(&predictor, &a.input)
+    let s = model::load_into(&predictor, open_input(a)?)
         .with_context(|| format!("loading {} into the {:?} network (--config {config})", a.input.display(), cfg.name))?;
     let vars = predictor.var_store().variables();
     let mut named: Vec<(String, tch::Tensor)> = if a.without_backbone {
@@ -80,7 +102,7 @@ fn convert_stereo(a: &ConvertArgs, config: &str) -> Result<()> {
         }
         let mut kept: Vec<(String, tch::Tensor)> =
             vars.iter().filter(|(k, _)| !model.loaded_with_backbone(k)).map(|(k, t)| (format!("model.{k}"), t.shallow_clone())).collect();
-        if let Some(state) = Checkpoint::open(&a.input)?.get("__run_state__") {
+        if let Some(state) = open_input(a)?.get("__run_state__") {
             kept.push(("__run_state__".into(), state.shallow_clone()));
         }
         kept
@@ -94,7 +116,10 @@ fn convert_stereo(a: &ConvertArgs, config: &str) -> Result<()> {
     Ok(())
 }
 
-fn check_output(path: &Path) -> Result<()> {
+/// `--output` must be a `.safetensors` and not the `--input` (which may be a resumable
+/// training checkpoint the conversion would replace by a model-only file).
+fn check_output(input: &Path, path: &Path) -> Result<()> {
+    crate::outputs::check_distinct(&[("--input checkpoint".into(), input.to_path_buf())], &[("--output".into(), path.to_path_buf())])?;
     if path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() != Some("safetensors") {
         bail!("--output {}: unsupported extension (we write .safetensors)", path.display());
     }
@@ -103,7 +128,7 @@ fn check_output(path: &Path) -> Result<()> {
 
 /// Run `smf convert`.
 pub fn run(a: ConvertArgs) -> Result<()> {
-    check_output(&a.output)?;
+    check_output(&a.input, &a.output)?;
     match (&a.model, &a.config) {
         (Some(m), None) => convert_vfm(&a, m),
         (None, Some(c)) => convert_stereo(&a, c),

@@ -88,10 +88,10 @@ pub struct InferArgs {
     #[arg(long)]
     pub calib: Option<PathBuf>,
     /// Focal length in pixels (for --depth without calib.txt): Z = focal·baseline / d.
-    #[arg(long, requires = "baseline")]
+    #[arg(long, requires = "baseline", conflicts_with = "calib")]
     pub focal: Option<f64>,
     /// Baseline, in the unit the depth should have (for --depth with --focal).
-    #[arg(long, requires = "focal")]
+    #[arg(long, requires = "focal", conflicts_with = "calib")]
     pub baseline: Option<f64>,
     /// Write a per-pixel confidence in (0, 1] here (.pfm, .exr, .npy as floats, .png as 16-bit
     /// grey; a folder for many pairs): `1 / (1 + σ)`, σ the final cascade stage's spread in px
@@ -232,18 +232,6 @@ fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, Pa
     out
 }
 
-/// One spelling per file: absolute, with the folder resolved where it exists (symlinks, `..`).
-fn same_file_key(p: &Path) -> PathBuf {
-    if let Ok(c) = p.canonicalize() {
-        return c;
-    }
-    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    match (abs.parent().and_then(|d| d.canonicalize().ok()), abs.file_name()) {
-        (Some(dir), Some(name)) => dir.join(name),
-        _ => abs,
-    }
-}
-
 /// Refuse a run whose outputs would overwrite one another or any input (images, GT,
 /// calibration, checkpoint), before anything is read or computed.
 fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
@@ -255,18 +243,7 @@ fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
         inputs.extend(s.calibration.map(|p| ("calibration".to_string(), p)));
     }
     inputs.extend(a.model.checkpoint.clone().map(|p| ("--checkpoint".to_string(), p)));
-    let inputs: std::collections::HashMap<PathBuf, (String, PathBuf)> = inputs.into_iter().map(|(f, p)| (same_file_key(&p), (f, p))).collect();
-    let mut written: std::collections::HashMap<PathBuf, String> = std::collections::HashMap::new();
-    for (flag, p) in output_files(a, t, ds) {
-        let key = same_file_key(&p);
-        if let Some((what, input)) = inputs.get(&key) {
-            bail!("{flag} {}: would overwrite the {what} {}; write the outputs elsewhere", p.display(), input.display());
-        }
-        if let Some(other) = written.insert(key, flag.clone()) {
-            bail!("{other} and {flag} would both write {}; give them different files or folders", p.display());
-        }
-    }
-    Ok(())
+    crate::outputs::check_distinct(&inputs, &output_files(a, t, ds))
 }
 
 /// Visualisations, metrics against GT, right view and depth of one predicted sample.

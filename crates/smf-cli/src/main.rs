@@ -22,6 +22,7 @@ mod infer;
 mod label_free;
 mod memory;
 mod model;
+mod outputs;
 mod pairs;
 mod rectify;
 #[cfg(feature = "train")]
@@ -112,9 +113,13 @@ fn main() -> ExitCode {
     match run(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let mut last = e.to_string();
+            // a tch error that reached anyhow directly still carries libtorch's C++ trace
+            fn text(c: &dyn std::error::Error) -> String {
+                smf_core::error::without_cpp_trace(&c.to_string()).into_owned()
+            }
+            let mut last = text(e.as_ref());
             eprintln!("error: {last}");
-            for cause in e.chain().skip(1).map(|c| c.to_string()) {
+            for cause in e.chain().skip(1).map(|c| text(c)) {
                 // smf_core::Error::Io already prints its source: do not repeat it
                 if !last.contains(&cause) {
                     eprintln!("  caused by: {cause}");

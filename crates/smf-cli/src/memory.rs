@@ -42,6 +42,13 @@ pub fn estimate_bytes(cfg: &StereoConfig, width: usize, height: usize) -> f64 {
     attention + backbone + volume + features
 }
 
+/// Bytes one training step over `batch` samples of `crop` (`[height, width]`) is estimated to
+/// need: twice the forward pass's, per sample (the forward activations are kept for the backward
+/// pass, which allocates their gradients). A low estimate: it refuses only what cannot fit.
+pub fn train_step_bytes(cfg: &StereoConfig, batch: usize, crop: [usize; 2]) -> f64 {
+    2.0 * batch as f64 * estimate_bytes(cfg, crop[1], crop[0])
+}
+
 /// Bytes this process may still allocate: the smaller of the system's available memory
 /// (`MemAvailable`) and what its address-space limit (`ulimit -v`) leaves; `None` when neither
 /// can be read (not Linux).
@@ -67,20 +74,34 @@ pub fn available_bytes() -> Option<f64> {
 }
 
 /// Refuse `what` (an image of `width × height`) when its estimated need is over `budget`
-/// bytes (`None`: no check).
-pub fn check(what: &str, cfg: &StereoConfig, width: usize, height: usize, budget: Option<f64>) -> Result<()> {
+/// bytes (`None`: no check); `from_flag`: the budget is the user's `--max-memory`.
+pub fn check(what: &str, cfg: &StereoConfig, width: usize, height: usize, budget: Option<f64>, from_flag: bool) -> Result<()> {
     let Some(budget) = budget else { return Ok(()) };
     let need = estimate_bytes(cfg, width, height);
     if need > budget {
+        let (limit, fix) = if from_flag {
+            (format!("more than the --max-memory budget of {}", gib(budget)), "or raise --max-memory (0 turns the check off)")
+        } else {
+            (format!("but only {} is available", gib(budget)), "or set --max-memory to override the estimate")
+        };
         bail!(
-            "{what}: a {width}x{height} pair needs about {:.1} GiB for the {:?} network, but only {:.1} GiB is available \
-             (downscale or crop the images, use a smaller --max-disp or network, or set --max-memory to override the estimate)",
-            need / GIB,
-            cfg.name,
-            budget / GIB
+            "{what}: a {width}x{height} pair needs about {} for the {:?} network, {limit} \
+             (downscale or crop the images, use a smaller --max-disp or network, {fix})",
+            gib(need),
+            cfg.name
         );
     }
     Ok(())
+}
+
+/// `bytes` in GiB, with enough digits that a small budget does not print as 0.0.
+fn gib(bytes: f64) -> String {
+    let g = bytes / GIB;
+    if g >= 0.1 {
+        format!("{g:.1} GiB")
+    } else {
+        format!("{g:.2e} GiB")
+    }
 }
 
 /// The memory budget of `--max-memory` (GiB; 0 = no check), else what the process may use on
@@ -109,9 +130,9 @@ mod tests {
             assert!(e >= m * 0.6 && e <= m * 2.7, "{w}x{h}: estimate {e:.3} GiB vs measured {m} GiB");
         }
         assert!(estimate_bytes(&cfg, 9000, 9000) > 1000.0 * GIB, "a 9000x9000 pair cannot fit in memory");
-        let err = check("big.png", &cfg, 9000, 9000, Some(12.0 * GIB)).unwrap_err().to_string();
+        let err = check("big.png", &cfg, 9000, 9000, Some(12.0 * GIB), false).unwrap_err().to_string();
         assert!(err.contains("big.png") && err.contains("9000x9000") && err.contains("GiB"), "{err}");
-        assert!(check("small.png", &cfg, 320, 192, Some(12.0 * GIB)).is_ok());
+        assert!(check("small.png", &cfg, 320, 192, Some(12.0 * GIB), false).is_ok());
         assert!(available_bytes().is_some_and(|b| b > 0.0));
     }
 }

@@ -8,7 +8,7 @@ use smf_core::checkpoint::Checkpoint;
 use smf_data::{DisparityMap, Image};
 use smf_stereo::{Predictor, SmFormer, StereoConfig, TrainedNetwork};
 use smf_vfm::config::Precision;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
@@ -230,11 +230,6 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
     Ok(predictor)
 }
 
-/// Load `path` strictly into the predictor's variables (a mismatch lists every key at fault).
-pub fn load_weights(predictor: &Predictor, path: &Path) -> smf_core::Result<LoadSummary> {
-    load_into(predictor, Checkpoint::open(path)?)
-}
-
 /// Load an opened checkpoint strictly into the predictor's variables.
 pub fn load_into(predictor: &Predictor, mut ck: Checkpoint) -> smf_core::Result<LoadSummary> {
     let (renamed, dropped) = ck.apply(&smf_stereo::trained::rename_rules(&ck))?;
@@ -250,13 +245,30 @@ pub fn check_input(p: &Predictor, args: &ModelArgs, name: &str, img: &Image) -> 
     // the network runs at the predictor's scale (see `--scale`)
     p.check_size(h, w).with_context(|| name.to_string())?;
     let (sh, sw) = p.network_size(h, w);
-    let m = StereoConfig::INPUT_MULTIPLE;
-    let widest = (w as i64 + m - 1) / m * m;
-    if let Some(d) = args.max_disp.filter(|d| *d > widest) {
-        bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {widest})");
-    }
+    check_range(p, args, name, w, sw)?;
     let budget = crate::memory::budget(args.max_memory, p.device())?;
-    crate::memory::check(name, p.config(), sw, p.strip_rows().map_or(sh, |r| r.min(sh)), budget)
+    crate::memory::check(name, p.config(), sw, p.strip_rows().map_or(sh, |r| r.min(sh)), budget, args.max_memory.is_some())
+}
+
+/// One rule for the largest disparity, `--max-disp` or (without it) the network's own range: no
+/// larger than the pair is wide (rounded up to the network's multiple of 32; the range at the
+/// network's size `sw` when scaled), since no disparity can exceed the image width.
+fn check_range(p: &Predictor, args: &ModelArgs, name: &str, w: usize, sw: usize) -> Result<()> {
+    let m = StereoConfig::INPUT_MULTIPLE;
+    let widest = |w: usize| (w as i64 + m - 1) / m * m;
+    if let Some(d) = args.max_disp.filter(|d| *d > widest(w)) {
+        bail!("--max-disp {d}: larger than the {w} px width of {name} (no disparity can exceed the image width; use at most {})", widest(w));
+    }
+    let range = p.config().cost.maxdisp;
+    if args.max_disp.is_none() && range > widest(sw) {
+        let at = if p.scale() < 1.0 { format!(" at inference scale {:.3}", p.scale()) } else { String::new() };
+        bail!(
+            "{name}: the {w} px width is narrower than the {range} px default disparity range of the {:?} network{at} (no disparity can exceed the image width); pass --max-disp {} or less",
+            p.config().name,
+            widest(w)
+        );
+    }
+    Ok(())
 }
 
 /// `p`, set to run in strips when a `img`-sized pair would not fit the memory budget in one pass

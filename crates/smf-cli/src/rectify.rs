@@ -78,20 +78,15 @@ fn targets(out: &Path, single: bool, s: &SampleFiles) -> (PathBuf, PathBuf) {
     }
 }
 
-/// Refuse outputs that would overwrite an input image or the calibration.
+/// Refuse outputs that would overwrite an input image or the calibration, or one another.
 fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, single: bool) -> Result<()> {
-    let key = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    let mut inputs: Vec<PathBuf> = [Some(&a.calib), a.calib_right.as_ref()].into_iter().flatten().map(|p| key(p)).collect();
+    let mut inputs: Vec<(String, PathBuf)> = vec![("calibration (--calib)".into(), a.calib.clone())];
+    inputs.extend(a.calib_right.clone().map(|p| ("calibration (--calib-right)".to_string(), p)));
     let files: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.files(i).cloned()).collect();
-    inputs.extend(files.iter().flat_map(|s| [key(&s.left), key(&s.right)]));
-    let mut outputs = vec![a.out_dir.join("calib.txt")];
-    outputs.extend(files.iter().flat_map(|s| <[PathBuf; 2]>::from(targets(&a.out_dir, single, s))));
-    for o in outputs {
-        if inputs.contains(&key(&o)) {
-            bail!("--out-dir {}: writing {} would overwrite an input; pick another folder", a.out_dir.display(), o.display());
-        }
-    }
-    Ok(())
+    inputs.extend(files.iter().flat_map(|s| [("left image".to_string(), s.left.clone()), ("right image".to_string(), s.right.clone())]));
+    let mut outputs = vec![("--out-dir".to_string(), a.out_dir.join("calib.txt"))];
+    outputs.extend(files.iter().flat_map(|s| <[PathBuf; 2]>::from(targets(&a.out_dir, single, s)).map(|p| ("--out-dir".to_string(), p))));
+    crate::outputs::check_distinct(&inputs, &outputs)
 }
 
 fn read_view(c: &StereoCalibration, flag: &str, path: &Path) -> Result<Image> {

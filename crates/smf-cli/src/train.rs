@@ -1,10 +1,11 @@
 //! `smf train`: the training engine of smf-train on the embedded defaults, a user TOML merged
 //! over them, or both; Ctrl-C stops after the current step with a checkpoint.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
+use smf_stereo::StereoConfig;
 use smf_train::{RunOptions, TrainConfig, Trainer};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 /// Arguments of `smf train`.
@@ -73,6 +74,46 @@ fn exit_now(code: i32) -> ! {
     unsafe { _exit(code) }
 }
 
+/// Files of the run folder a run writes over (checkpoints have their own step names).
+const RUN_FILES: [&str; 4] = ["config.toml", "metrics.jsonl", "losses.png", "eval.png"];
+
+/// Refuse a run whose run-folder files would overwrite its `--config` or `init` checkpoint.
+fn check_outputs(config: Option<&std::path::Path>, cfg: &TrainConfig) -> Result<()> {
+    let mut inputs: Vec<(String, PathBuf)> = config.iter().map(|p| ("--config file".to_string(), p.to_path_buf())).collect();
+    inputs.extend(cfg.init.iter().map(|p| ("`init` checkpoint".to_string(), p.clone())));
+    let outputs: Vec<(String, PathBuf)> = RUN_FILES.iter().map(|f| ("the run folder (--out-dir, out_dir)".to_string(), cfg.out_dir.join(f))).collect();
+    crate::outputs::check_distinct(&inputs, &outputs)
+}
+
+/// Refuse a stage one step of which cannot fit in the memory this process may use (CPU only),
+/// before the run starts (instead of a step that grows until the machine swaps).
+fn check_step_memory(cfg: &TrainConfig) -> Result<()> {
+    if cfg.device.resolve()? != tch::Device::Cpu {
+        return Ok(());
+    }
+    let Some(budget) = crate::memory::available_bytes() else { return Ok(()) };
+    let mut net = StereoConfig::resolve(&cfg.model).with_context(|| format!("model = {:?}", cfg.model))?;
+    if let Some(m) = cfg.maxdisp {
+        net.cost.maxdisp = m;
+    }
+    for (name, stage) in [("pretrain", &cfg.pretrain), ("finetune", &cfg.finetune)] {
+        let Some(s) = stage.as_ref().filter(|s| s.enabled) else { continue };
+        let need = crate::memory::train_step_bytes(&net, s.batch_size, s.crop);
+        if need > budget {
+            bail!(
+                "{name}: one step of batch_size = {} at crop = {:?} needs about {:.1} GiB for the {:?} network, but only {:.1} GiB is available; \
+                 lower {name}.batch_size or {name}.crop",
+                s.batch_size,
+                s.crop,
+                need / (1u64 << 30) as f64,
+                net.name,
+                budget / (1u64 << 30) as f64
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.print_defaults {
         print!("{}", TrainConfig::default_toml());
@@ -98,13 +139,22 @@ pub fn run(args: TrainArgs) -> Result<()> {
         print!("{}", cfg.to_toml()?);
         return Ok(());
     }
+    check_outputs(args.config.as_deref(), &cfg)?;
+    let config = args.config.as_ref().map_or_else(|| "the default config".to_string(), |p| format!("--config {}", p.display()));
+    check_step_memory(&cfg).context(config)?;
     let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
+    let steps = Arc::new(AtomicU64::new(0));
+    let (flag, done) = (stop.clone(), steps.clone());
     // Ctrl-C, SIGTERM (schedulers, `timeout`) and SIGHUP (a closed terminal) all stop after
-    // the current step with a checkpoint; a second one ends the process at once
+    // the current step with a checkpoint; before the first step has finished (there is nothing
+    // to save, and the step may never finish) and on a second one, the process ends at once
     ctrlc::set_handler(move || {
         if flag.swap(true, Ordering::SeqCst) {
             eprintln!("second interrupt: exiting now without a new checkpoint (the last one written is intact; continue with --resume)");
+            exit_now(130);
+        }
+        if done.load(Ordering::SeqCst) == 0 {
+            eprintln!("interrupt before the first step of this run finished: exiting now (no new checkpoint; any earlier one is intact)");
             exit_now(130);
         }
         eprintln!("interrupt: finishing the current step and writing a checkpoint (interrupt again to stop at once)");
@@ -112,7 +162,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     .context("installing the Ctrl-C / SIGTERM / SIGHUP handler")?;
     let out = cfg.out_dir.clone();
     let opts = RunOptions { resume: args.resume, quiet: args.quiet, max_steps_this_run: None };
-    let reports = Trainer::new(cfg, opts, stop.clone())?.run()?;
+    let reports = Trainer::new(cfg, opts, stop.clone())?.with_step_counter(steps).run()?;
     for r in &reports {
         if let Some(ck) = &r.checkpoint {
             eprintln!("{}: {} steps, checkpoint {}", r.stage.name(), r.steps, ck.display());

@@ -24,8 +24,11 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             let p = e.path();
             if p.is_dir() {
                 stack.push(p);
-            } else {
+            } else if p.exists() {
                 out.insert(p.clone(), std::fs::read(&p).unwrap());
+            } else {
+                // a dangling symlink: its target's name
+                out.insert(p.clone(), std::fs::read_link(&p).unwrap().into_os_string().into_encoded_bytes());
             }
         }
     }
@@ -59,7 +62,7 @@ fn hostile(name: &str, dir: &Path, script: &str, needles: &[&str]) {
         .unwrap();
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{name}: expected exit status 1:\n{err}");
-    for bad in ["panicked", "internal error", "frame #", "RUST_BACKTRACE"] {
+    for bad in ["panicked", "internal error", "frame #", "Exception raised from", "RUST_BACKTRACE"] {
         assert!(!err.contains(bad), "{name}: {bad:?} in:\n{err}");
     }
     for n in needles {
@@ -105,7 +108,7 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
         write_png8(d.join(dst), &read_image(src).unwrap().crop(small).unwrap()).unwrap();
     }
     let ck = checkpoints().plain.clone();
-    for (pair, out) in [("--left l64.png --right r64.png", "d.png"), ("--left left.png --right right.png", "d.exr"), ("--left left.png --right right.png", "d.pfm")] {
+    for (pair, out) in [("--left l64.png --right r64.png --max-disp 64", "d.png"), ("--left left.png --right right.png", "d.exr"), ("--left left.png --right right.png", "d.pfm")] {
         std::fs::write(d.join(out), b"previous result").unwrap();
         let script = format!("trap '' XFSZ; ulimit -f 2; $SMF infer {pair} --checkpoint {} --device cpu --out {out}", s(&ck));
         hostile(&format!("full disk {out}"), &d, &script, &[out, "too large"]);
@@ -115,8 +118,8 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     let d = case_dir("collide");
     hostile("--viz = --out", &d, &infer("--out x.png --viz x.png"), &["--viz", "--out", "x.png", "both write"]);
     hostile("--depth = --out", &d, &infer("--out z.pfm --depth z.pfm --calib calib.txt"), &["--depth", "z.pfm", "both write"]);
-    hostile("--out = --left", &d, &infer("--out left.png"), &["--out", "left.png", "overwrite the left image"]);
-    hostile("--out = --gt", &d, &infer("--out gt.pfm --gt gt.pfm"), &["gt.pfm", "overwrite the ground truth"]);
+    hostile("--out = --left", &d, &infer("--out left.png"), &["--out", "left.png", "would overwrite an input, the left image"]);
+    hostile("--out = --gt", &d, &infer("--out gt.pfm --gt gt.pfm"), &["gt.pfm", "the ground truth"]);
     let (l, r) = (d.join("L"), d.join("R"));
     std::fs::create_dir_all(&l).unwrap();
     std::fs::create_dir_all(&r).unwrap();
@@ -130,7 +133,7 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
         std::fs::create_dir_all(d.join(dir)).unwrap();
         write_png8(d.join(dir).join("p.png"), &img).unwrap();
     }
-    hostile("--out = the input folder", &d, "$SMF infer --left L2 --right R2 --out L2 --format png --device cpu", &["--out", "p.png", "overwrite the left image"]);
+    hostile("--out = the input folder", &d, "$SMF infer --left L2 --right R2 --out L2 --format png --device cpu", &["--out", "p.png", "the left image"]);
     std::fs::create_dir_all(d.join("empty")).unwrap();
     hostile("empty --left folder", &d, "$SMF infer --left empty --right R --out preds --device cpu", &["--left empty", "no .png"]);
     std::fs::create_dir_all(d.join("outdir")).unwrap();
@@ -156,7 +159,10 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     write_png8(d.join("r1000.png"), &big).unwrap();
     let big_args = "$SMF infer --left l1000.png --right r1000.png --out o.pfm --device cpu";
     // over budget even in the smallest strips (a larger budget runs it in strips: tests/infer.rs)
-    hostile("over the memory budget", &d, &format!("{big_args} --max-memory 0.02"), &["l1000", "1000x1000", "GiB", "--max-memory"]);
+    hostile("over the memory budget", &d, &format!("{big_args} --max-memory 0.02"), &["l1000", "1000x1000", "GiB", "the --max-memory budget of 2.00e-2 GiB", "raise --max-memory"]);
+    // the user who set --max-memory is not told to set it
+    let err = fails(&["infer", "--left", s(&d.join("l1000.png")), "--right", s(&d.join("r1000.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--max-memory", "0.0001"], &["--max-memory budget of 1.00e-4 GiB"]);
+    assert!(!err.contains("set --max-memory"), "{err}");
     // an allocation that fails all the same (the estimate switched off) is an error naming the input
     hostile("allocation failure", &d, &format!("ulimit -v 3800000; {big_args} --max-memory 0"), &["l1000 (1000x1000)", "out of memory"]);
 
@@ -205,12 +211,21 @@ fn a_long_output_name_gets_a_short_temp_name() {
     assert!(read_disparity(d.join(&name)).is_ok());
 }
 
-/// A short synthetic pre-training run (no data files needed) in `dir`.
-fn train_command(dir: &Path, steps: u64) -> Command {
-    let cfg = format!(
-        "model = \"tiny\"\ninit = \"\"\nthreads = 1\n[pretrain]\nenabled = true\nsteps = {steps}\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
+/// A synthetic pre-training config (no data files needed) of `steps` steps of `batch` crops of `crop`.
+fn short_config(steps: u64, batch: usize, crop: [usize; 2]) -> String {
+    format!(
+        "model = \"tiny\"\ninit = \"\"\nthreads = 1\n[pretrain]\nenabled = true\nsteps = {steps}\nbatch_size = {batch}\ncrop = {crop:?}\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
          [finetune]\nenabled = false\n[eval]\nenabled = false\n"
-    );
+    )
+}
+
+/// A short synthetic pre-training run in `dir`.
+fn train_command(dir: &Path, steps: u64) -> Command {
+    train_command_with(dir, &short_config(steps, 1, [64, 128]))
+}
+
+/// `smf train` of the config `cfg` (written to `dir/short.toml`) into `dir/run`.
+fn train_command_with(dir: &Path, cfg: &str) -> Command {
     std::fs::write(dir.join("short.toml"), cfg).unwrap();
     let mut c = Command::new(BIN);
     c.args(["train", "--config", s(&dir.join("short.toml")), "--out-dir", s(&dir.join("run")), "--device", "cpu", "--quiet"])
@@ -267,4 +282,230 @@ fn sigterm_stops_after_the_step_with_a_checkpoint() {
     assert_eq!(o.status.code(), Some(130), "{err}");
     let ckpts: Vec<_> = std::fs::read_dir(dir.join("run/checkpoints")).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
     assert!(ckpts.iter().any(|n| n.starts_with("pretrain-step") && n.ends_with(".safetensors")), "{ckpts:?}\n{err}");
+}
+
+// --- the findings of issue 31's hostile probe, each under the general rule that fixes it ---
+
+/// A FileStorage YAML of a distortion-free rig of `w × h` images whose `R` is `r` (row-major).
+fn opencv_rig(w: usize, h: usize, r: &str) -> String {
+    let k = format!("[ 500., 0., {}, 0., 500., {}, 0., 0., 1. ]", w / 2, h / 2);
+    let m = |name: &str, rows: usize, cols: usize, data: &str| format!("{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: {data}\n");
+    let zero = "[ 0., 0., 0., 0., 0. ]";
+    format!(
+        "%YAML:1.0\n---\n{}{}{}{}{}{}imageSize: [ {w}, {h} ]\n",
+        m("K1", 3, 3, &k),
+        m("D1", 1, 5, zero),
+        m("K2", 3, 3, &k),
+        m("D2", 1, 5, zero),
+        m("R", 3, 3, &format!("[ {r} ]")),
+        m("T", 3, 1, "[ -0.1, 0., 0. ]")
+    )
+}
+
+/// Every rig's R must be a rotation (orthonormal within 1e-6, det +1): a zero, mirroring or
+/// scaled R is refused, never rectified to black or empty views with exit status 0.
+#[test]
+fn rectify_refuses_a_rig_whose_r_is_not_a_rotation() {
+    let d = case_dir("rotation");
+    let (w, h) = (small_pair().crop.width, small_pair().crop.height);
+    for (name, r) in [("zero_r.yml", "0, 0, 0, 0, 0, 0, 0, 0, 0"), ("mirror_r.yml", "1, 0, 0, 0, 1, 0, 0, 0, -1"), ("scaled_r.yml", "2, 0, 0, 0, 1, 0, 0, 0, 1")] {
+        std::fs::write(d.join(name), opencv_rig(w, h, r)).unwrap();
+        hostile(name, &d, &format!("$SMF rectify --calib {name} --left left.png --right right.png --out-dir rect"), &[name, "is not a rotation"]);
+    }
+    std::fs::write(d.join("identity_r.yml"), opencv_rig(w, h, "1, 0, 0, 0, 1, 0, 0, 0, 1")).unwrap();
+    ok(&["rectify", "--calib", s(&d.join("identity_r.yml")), "--left", s(&d.join("left.png")), "--right", s(&d.join("right.png")), "--out-dir", s(&d.join("rect"))]);
+    assert!(d.join("rect/im0.png").is_file());
+}
+
+/// No output of any command may be one of its inputs: `convert` refuses a resumable training
+/// checkpoint given as both --input and --output instead of replacing it by a model-only file.
+#[test]
+fn convert_refuses_to_write_over_its_input() {
+    let d = case_dir("convert_self");
+    std::fs::copy(&checkpoints().training, d.join("run.safetensors")).unwrap();
+    for out in ["run.safetensors", "./run.safetensors", "$PWD/run.safetensors"] {
+        let script = format!("$SMF convert --input run.safetensors --output {out} --config tiny");
+        hostile(&format!("convert --output {out}"), &d, &script, &["--output", "run.safetensors", "would overwrite an input, the --input checkpoint"]);
+    }
+}
+
+/// An image-named entry of an input folder that is not a file is an error naming it: a dangling
+/// symlink never drops its pair silently ("2 pair(s) done").
+#[test]
+fn a_dangling_symlink_in_an_input_folder_is_an_error_naming_it() {
+    let d = case_dir("dangling");
+    for (dir, view) in [("L", "left.png"), ("R", "right.png")] {
+        std::fs::create_dir_all(d.join(dir)).unwrap();
+        for name in ["a.png", "c.png"] {
+            std::fs::copy(d.join(view), d.join(dir).join(name)).unwrap();
+        }
+    }
+    std::fs::copy(d.join("right.png"), d.join("R/b.png")).unwrap();
+    std::os::unix::fs::symlink(d.join("gone.png"), d.join("L/b.png")).unwrap();
+    for (cmd, out) in [("infer", "--out preds --device cpu"), ("rectify", "--calib calib.txt --out-dir rect")] {
+        hostile(&format!("{cmd}: dangling symlink"), &d, &format!("$SMF {cmd} --left L --right R {out}"), &["L/b.png", "a dangling symlink", "gone.png"]);
+    }
+}
+
+/// One rule for the largest disparity, whether --max-disp gives it or the network's default
+/// range does: no larger than the pair is wide. A 64-px pair with the default 192 px range is
+/// refused as --max-disp 192 is (not run, predicting up to 93 px).
+#[test]
+fn the_default_range_and_max_disp_follow_one_rule_on_a_narrow_pair() {
+    let d = case_dir("narrow");
+    let small = smf_data::Crop { x: 0, y: 0, width: 64, height: 64 };
+    for (src, dst) in [("left.png", "l64.png"), ("right.png", "r64.png")] {
+        write_png8(d.join(dst), &read_image(d.join(src)).unwrap().crop(small).unwrap()).unwrap();
+    }
+    let run = "$SMF infer --left l64.png --right r64.png --out o.pfm --device cpu";
+    hostile("default range", &d, run, &["l64", "64 px width is narrower than the 192 px default disparity range", "pass --max-disp 64 or less"]);
+    hostile("--max-disp 192", &d, &format!("{run} --max-disp 192"), &["--max-disp 192", "64 px width", "use at most 64"]);
+    ok(&["infer", "--left", s(&d.join("l64.png")), "--right", s(&d.join("r64.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--max-disp", "64"]);
+    let out = read_disparity(d.join("o.pfm")).unwrap();
+    let top = out.data.iter().zip(&out.valid).filter(|(_, v)| **v).map(|(x, _)| *x).fold(0.0f32, f32::max);
+    assert!(top <= 64.0, "a disparity of {top} px in a 64 px wide pair");
+}
+
+/// --calib and --focal/--baseline are two sources of the same geometry: refused together.
+#[test]
+fn calib_with_focal_and_baseline_is_refused_as_conflicting() {
+    let p = small_pair();
+    let out = scratch().join("hostile/conflict");
+    std::fs::create_dir_all(&out).unwrap();
+    let (o, z) = (out.join("o.pfm"), out.join("z.pfm"));
+    let args = ["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&o), "--depth", s(&z), "--calib", s(&p.calib), "--device", "cpu"];
+    for extra in [&["--focal", "700", "--baseline", "1"][..], &["--focal", "700"], &["--baseline", "1"]] {
+        let r = smf(&[&args[..], extra].concat());
+        let err = stderr(&r);
+        assert!(!r.status.success() && err.contains("cannot be used with") && err.contains("--calib"), "{extra:?}:\n{err}");
+        assert!(!o.exists() && !z.exists(), "{extra:?}: wrote an output");
+    }
+}
+
+/// Run `smf train` with `cfg` in `dir` (out-dir `run`) to the end.
+fn train_to_end(dir: &Path, cfg: &str) {
+    let o = train_command_with(dir, cfg).output().unwrap();
+    assert!(o.status.success(), "training failed:\n{}", stderr(&o));
+}
+
+/// A refused `--resume` (another network, a truncated checkpoint) changes no file of the run
+/// folder, `config.toml` and the lock included; `--resume` on a folder without a checkpoint is an
+/// error naming it, not a silent fresh start.
+#[test]
+fn a_refused_resume_changes_no_file_and_an_empty_folder_is_not_resumed() {
+    let d = scratch().join("hostile/resume");
+    std::fs::create_dir_all(&d).unwrap();
+    let cfg = short_config(1, 1, [64, 128]);
+    train_to_end(&d, &cfg);
+    let train = |toml: &str, run: &str| format!("$SMF train --config {toml} --out-dir {run} --resume --device cpu --quiet");
+    std::fs::write(d.join("other.toml"), cfg.replace("model = \"tiny\"", "model = \"tiny\"\nmaxdisp = 96")).unwrap();
+    hostile("--resume, another network", &d, &train("other.toml", "run"), &["cannot resume: the network changed", "maxdisp: (unset) -> 96"]);
+    let ck = d.join("run/checkpoints/pretrain-step00000001.safetensors");
+    let bytes = std::fs::read(&ck).unwrap();
+    std::fs::write(&ck, &bytes[..bytes.len() / 2]).unwrap();
+    hostile("--resume, truncated checkpoint", &d, &train("short.toml", "run"), &["pretrain-step00000001.safetensors"]);
+    std::fs::create_dir_all(d.join("empty")).unwrap();
+    hostile("--resume, empty folder", &d, &train("short.toml", "empty"), &["empty", "--resume: the run folder holds no checkpoint to resume from", "leave out --resume"]);
+    assert_eq!(std::fs::read_dir(d.join("empty")).unwrap().count(), 0, "the empty folder was written to");
+}
+
+/// Training configs that cannot train are refused before the run starts: output_weights with no
+/// positive sum or a negative entry (they trained with a zero or negative loss), and a step too
+/// large for the memory this process has (batch_size = 100000 grew to 7 GB without finishing).
+#[test]
+fn training_configs_that_cannot_train_are_refused_before_the_run_starts() {
+    let d = case_dir("train_configs");
+    let weights = [("zero_weights.toml", "[0, 0, 0, 0, 0, 0, 0, 0, 0]"), ("negative_weight.toml", "[0.25, 0.35, 0.5, 0.5, 0.7, 1.0, 1.0, 1.4, -2.0]"), ("nan_weight.toml", "[0.25, nan, 0.5, 0.5, 0.7, 1.0, 1.0, 1.4, 2.0]")];
+    for (name, w) in weights {
+        std::fs::write(d.join(name), format!("{}[losses]\noutput_weights = {w}\n", short_config(1, 1, [64, 128]))).unwrap();
+        hostile(name, &d, &format!("$SMF train --config {name} --out-dir run --device cpu --quiet"), &[name, "output_weights", "non-negative numbers with a positive sum"]);
+    }
+    std::fs::write(d.join("batch.toml"), short_config(1, 100_000, [256, 512])).unwrap();
+    let needles = ["--config batch.toml", "pretrain: one step of batch_size = 100000", "GiB", "lower pretrain.batch_size"];
+    hostile("batch_size = 100000", &d, "$SMF train --config batch.toml --out-dir run --device cpu --quiet", &needles);
+    assert!(!d.join("run").exists(), "a refused run created its folder");
+}
+
+/// SIGTERM before the first step of the run has finished (nothing to save, and the step may
+/// never finish) ends the process at once, with no checkpoint; after a step it finishes the
+/// current one (`sigterm_stops_after_the_step_with_a_checkpoint`).
+#[test]
+fn sigterm_before_the_first_step_finishes_exits_at_once() {
+    let dir = scratch().join("sigterm_first");
+    std::fs::create_dir_all(&dir).unwrap();
+    // steps of this size take seconds on any CPU: the signal arrives during the first
+    let mut child = train_command_with(&dir, &short_config(100_000, 2, [384, 768])).spawn().unwrap();
+    let started = (0..3000).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        dir.join("run/config.toml").is_file()
+    });
+    assert!(started, "the run folder was not set up within a minute");
+    signal(child.id(), "TERM");
+    let mut exited = false;
+    for _ in 0..1200 {
+        if child.try_wait().unwrap().is_some() {
+            exited = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    if !exited {
+        child.kill().unwrap();
+    }
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(exited, "SIGTERM during the first step did not end the run within two minutes:\n{err}");
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupt before the first step of this run finished: exiting now"), "{err}");
+    let ckpts = std::fs::read_dir(dir.join("run/checkpoints")).map(|r| r.count()).unwrap_or(0);
+    assert_eq!(ckpts, 0, "a checkpoint was written:\n{err}");
+}
+
+/// Write files with the venv's torch: `code` runs with `out` as the working folder.
+fn torch_save(out: &Path, code: &str) {
+    let py = smf_core::reference::python();
+    assert!(py.exists(), "the .venv is missing: run `cargo xtask setup`");
+    let o = Command::new(py).arg("-c").arg(code).current_dir(out).output().unwrap();
+    assert!(o.status.success(), "python failed:\n{}", stderr(&o));
+}
+
+/// Errors from libtorch reach the user as their first line, without the C++ stack trace
+/// ("Exception raised from ...", "frame #N"): a write into a missing folder, a negative stride.
+#[test]
+fn libtorch_errors_reach_the_user_without_the_cpp_stack_trace() {
+    let d = case_dir("cpp_trace");
+    let export = "$SMF export --format torchscript --height 64 --width 64 --out missing/m.pt --device cpu";
+    hostile("export into a missing folder", &d, export, &["missing"]);
+    torch_save(
+        &d,
+        "import collections, torch\n\
+         class Neg:\n    def __reduce__(self):\n        s = torch.TypedStorage(wrap_storage=torch.arange(4.0).untyped_storage(), dtype=torch.float32, _internal=True)\n        \
+         return (torch._utils._rebuild_tensor_v2, (s, 3, (4,), (-1,), False, collections.OrderedDict()))\n\
+         torch.save({'w': Neg()}, 'neg.pth')\n\
+         torch.save({'w': torch.zeros(1).expand(2 ** 40)}, 'huge.pth')\n",
+    );
+    hostile("negative stride", &d, "$SMF convert --input neg.pth --output o.safetensors --config tiny", &["neg.pth", "stride [-1]", "not supported"]);
+    // a stride-0 view of 2^40 floats: libtorch's allocator fails (its message, not its trace)
+    hostile("a 4 TiB tensor", &d, "$SMF convert --input huge.pth --output o.safetensors --config tiny", &["huge.pth", "size [1099511627776]", "allocate"]);
+}
+
+/// A .pth whose state dict is under an unusual key: the message names the flag that picks it,
+/// and that flag does.
+#[test]
+fn a_state_dict_under_another_key_is_found_with_state_dict_key() {
+    let d = case_dir("pth_key");
+    std::fs::copy(&checkpoints().plain, d.join("tiny.safetensors")).unwrap();
+    torch_save(
+        &d,
+        "import torch\nfrom safetensors.torch import load_file\n\
+         torch.save({'state_dict': {'epoch': 3, 'note': 'x'}, 'weights': load_file('tiny.safetensors')}, 'odd.pth')\n",
+    );
+    let convert = "$SMF convert --input odd.pth --output o.safetensors --config tiny";
+    hostile("state dict under another key", &d, convert, &["odd.pth", "state_dict hold(s) no tensors", "--state-dict-key"]);
+    ok(&["convert", "--input", s(&d.join("odd.pth")), "--output", s(&d.join("o.safetensors")), "--config", "tiny", "--state-dict-key", "weights"]);
+    let (a, b) = (smf_core::Checkpoint::open(d.join("o.safetensors")).unwrap(), smf_core::Checkpoint::open(d.join("tiny.safetensors")).unwrap());
+    assert_eq!(a.len(), b.len());
+    for (k, t) in a.tensors() {
+        assert!(t.equal(b.get(k).unwrap()), "{k} differs");
+    }
 }

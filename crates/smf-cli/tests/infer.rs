@@ -133,7 +133,7 @@ fn kitti_submission_writes_uint16_pngs_at_the_original_size() {
         write_png8(dir.join("000000_11.png"), &read_image(src).unwrap()).unwrap(); // frame 11: not a stereo sample
     }
     let out = scratch().join("kitti_out");
-    ok(&["infer", "--dataset", "kitti2015", "--root", s(&root), "--split", "testing", "--kitti-submission", "--out", s(&out), "--checkpoint", s(&ck.plain)]);
+    ok(&["infer", "--dataset", "kitti2015", "--root", s(&root), "--split", "testing", "--kitti-submission", "--out", s(&out), "--checkpoint", s(&ck.plain), "--max-disp", "160"]);
     let files: Vec<_> = std::fs::read_dir(out.join("disp_0")).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(files, ["000000_10.png"]);
     let raw = read_png16_raw(out.join("disp_0/000000_10.png")).unwrap();
@@ -245,7 +245,7 @@ fn a_500_frame_sequence_streams_with_flat_memory_and_a_throughput_summary() {
     }
     let ck = checkpoints().plain.clone();
     let run = |l: &str, r: &str, out: &str| {
-        let (stdout, _) = ok(&["infer", "--left", s(&dir.join(l)), "--right", s(&dir.join(r)), "--out", s(&dir.join(out)), "--checkpoint", s(&ck), "--device", "cpu"]);
+        let (stdout, _) = ok(&["infer", "--left", s(&dir.join(l)), "--right", s(&dir.join(r)), "--out", s(&dir.join(out)), "--checkpoint", s(&ck), "--device", "cpu", "--max-disp", "96"]);
         throughput(&stdout)
     };
     let short = run("L100", "R100", "out100");

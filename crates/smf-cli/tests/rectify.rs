@@ -88,6 +88,23 @@ fn a_distorted_turned_pair_comes_out_row_aligned_with_the_planes_depth() {
     assert_eq!((calib.doffs, calib.width, calib.height), (0.0, Some(256), Some(192)));
 }
 
+/// The same rig written by cv2.FileStorage with the image size as a numpy array (a 1x2 or 2x1
+/// `!!opencv-matrix`, YAML and XML) rectifies to the same files.
+#[test]
+fn a_rig_whose_image_size_was_written_from_numpy_rectifies_the_same() {
+    let (dir, _) = scene();
+    let run = |calib: &str| {
+        let out = scratch().join(format!("numpy_size_{calib}"));
+        ok(&["rectify", "--calib", s(&dir.join(calib)), "--left", s(&dir.join("left.png")), "--right", s(&dir.join("right.png")), "--out-dir", s(&out)]);
+        ["im0.png", "im1.png", "calib.txt"].map(|f| std::fs::read(out.join(f)).unwrap())
+    };
+    let want = run("rig.yml");
+    for calib in ["rig_numpy_size.yml", "rig_numpy_size.xml"] {
+        assert!(std::fs::read_to_string(dir.join(calib)).unwrap().contains("opencv-matrix"), "{calib}");
+        assert!(run(calib) == want, "{calib} rectifies differently from rig.yml");
+    }
+}
+
 #[test]
 fn folders_of_pairs_go_to_left_and_right_subfolders_with_one_calib_txt() {
     let (dir, _) = scene();

@@ -81,10 +81,10 @@ fn smf_infer_on_two_videos_equals_the_frames_as_images() {
     let c = clip();
     let ck = &checkpoints().plain;
     let (vout, fout) = (c.dir.join("out_video"), c.dir.join("out_frames"));
-    let o = smf_video(&["infer", "--checkpoint", s(ck), "--device", "cpu", "--left", s(&c.left), "--right", s(&c.right), "--out", s(&vout)], &ffmpeg());
+    let o = smf_video(&["infer", "--checkpoint", s(ck), "--device", "cpu", "--max-disp", "128", "--left", s(&c.left), "--right", s(&c.right), "--out", s(&vout)], &ffmpeg());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("pairs=3 fps="), "{}", stdout(&o));
-    ok(&["infer", "--checkpoint", s(ck), "--device", "cpu", "--left", s(&c.left_frames), "--right", s(&c.right_frames), "--out", s(&fout)]);
+    ok(&["infer", "--checkpoint", s(ck), "--device", "cpu", "--max-disp", "128", "--left", s(&c.left_frames), "--right", s(&c.right_frames), "--out", s(&fout)]);
     for k in 0..3 {
         let a = read_disparity(vout.join(format!("cam0_{k:06}.pfm"))).unwrap();
         let b = read_disparity(fout.join(format!("{:03}.pfm", k + 1))).unwrap();

@@ -98,7 +98,9 @@ impl LossConfig {
         for (key, v) in [("weights.photo", w.photo), ("weights.smooth", w.smooth), ("weights.contrastive", w.contrastive), ("weights.disparity_difference", w.disparity_difference), ("weights.teacher", w.teacher)] {
             check(v.is_finite() && v >= 0.0, key, "must be finite and ≥ 0", v)?;
         }
-        check(!self.output_weights.is_empty() && self.output_weights.iter().all(|v| v.is_finite()), "output_weights", "must be a non-empty list of numbers", format!("{:?}", self.output_weights))?;
+        let ow = &self.output_weights;
+        let usable = ow.iter().all(|v| v.is_finite() && *v >= 0.0) && ow.iter().sum::<f64>() > 0.0;
+        check(usable, "output_weights", "must be a non-empty list of finite, non-negative numbers with a positive sum", format!("{ow:?}"))?;
         check((0.0..=1.0).contains(&self.photometric.alpha), "photometric.alpha", "must lie in [0, 1]", self.photometric.alpha)?;
         let c = &self.contrastive;
         check(c.temperature > 0.0, "contrastive.temperature", "must be > 0", c.temperature)?;

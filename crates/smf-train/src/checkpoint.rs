@@ -135,7 +135,7 @@ pub fn load(path: impl AsRef<Path>) -> Result<LoadedCheckpoint> {
     let path = path.as_ref();
     let ck = Checkpoint::open(path)?;
     let meta = ck.get(META_KEY).ok_or_else(|| Error::checkpoint(path, "not a training checkpoint (no run state)"))?;
-    let bytes = Vec::<u8>::try_from(meta).map_err(|e: tch::TchError| Error::checkpoint(path, e.to_string()))?;
+    let bytes = Vec::<u8>::try_from(meta).map_err(|e: tch::TchError| Error::checkpoint(path, smf_core::error::torch_text(&e)))?;
     let state = serde_json::from_slice(&bytes).map_err(|e| Error::checkpoint(path, format!("bad run state: {e}")))?;
     let tensors = ck.tensors().iter().filter(|(k, _)| *k != META_KEY).map(|(k, t)| (k.clone(), t.shallow_clone())).collect();
     Ok(LoadedCheckpoint { state, tensors })

@@ -20,7 +20,7 @@ use smf_losses::KeyQueue;
 use smf_stereo::StereoConfig;
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use tch::{Device, Tensor};
 
@@ -88,6 +88,8 @@ pub struct Trainer {
     dist: Option<smf_dist::Dist>,
     /// The run folder's lock (held by the main rank for the run's lifetime).
     _lock: Option<RunLock>,
+    /// Steps finished by this process, all stages together ([`Trainer::with_step_counter`]).
+    steps_done: Arc<AtomicU64>,
 }
 
 impl Trainer {
@@ -125,12 +127,15 @@ impl Trainer {
         if cfg.out_dir.exists() && !cfg.out_dir.is_dir() {
             return Err(Error::invalid(cfg.out_dir.display().to_string(), "the run folder (`out_dir`, --out-dir) is a file, not a folder"));
         }
-        std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
         let main = dist.as_ref().is_none_or(|d| d.is_main());
-        // before anything in the folder is touched: a second run on it fails here
-        let lock = main.then(|| RunLock::acquire(&cfg.out_dir)).transpose()?;
         let config_toml = cfg.to_toml()?;
         let ckpts = CheckpointDir::new(cfg.out_dir.join("checkpoints"), cfg.keep_last);
+        if opts.resume && main {
+            check_resumable(&cfg, &ckpts, &config_toml)?; // a refused resume changes no file
+        }
+        std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
+        // before anything in the folder is touched: a second run on it fails here
+        let lock = main.then(|| RunLock::acquire(&cfg.out_dir)).transpose()?;
         if main {
             smf_core::fs::atomic_write(cfg.out_dir.join("config.toml"), config_toml.as_bytes())?;
             ckpts.remove_stale_temps()?;
@@ -141,9 +146,16 @@ impl Trainer {
             load_weights(&net, init)?;
         }
         let opts = RunOptions { quiet: opts.quiet || !main, ..opts };
-        let trainer = Self { cfg, config_toml, device, net, ckpts, log, stop, opts, dist, _lock: lock };
+        let trainer = Self { cfg, config_toml, device, net, ckpts, log, stop, opts, dist, _lock: lock, steps_done: Arc::default() };
         trainer.sync_weights()?;
         Ok(trainer)
+    }
+
+    /// Count the steps this process finishes in `counter` (a signal handler reads it: before the
+    /// first step there is nothing to finish, so it can stop at once).
+    pub fn with_step_counter(mut self, counter: Arc<AtomicU64>) -> Self {
+        self.steps_done = counter;
+        self
     }
 
     /// The networks (for inspection and tests).
@@ -360,6 +372,7 @@ impl Trainer {
         let pos = run.loader.position_after(&batch);
         let t_step = std::time::Instant::now();
         let result = self.step(stage, cfg, &run.state, &batch, &mut run.opt, &mut run.queue)?;
+        self.steps_done.fetch_add(1, Ordering::SeqCst);
         let record = result.record(t_step - t_wait, t_step.elapsed());
         run.state.skipped_in_a_row = if result.applied { 0 } else { run.state.skipped_in_a_row + 1 };
         run.guard.check(stage, &run.state)?;
@@ -691,4 +704,23 @@ pub fn load_weights(net: &TrainNet, path: &std::path::Path) -> Result<()> {
         ck.get(&key).map(Tensor::shallow_clone)
     };
     net.load_state(path, &get, false)
+}
+
+/// Before a `--resume` touches the run folder: it holds a checkpoint of an enabled stage, and each
+/// stage's newest one reads back whole and belongs to this network ([`resume_changes`]), so a
+/// resume that would be refused later changes no file (`config.toml`, `.lock`, the log).
+fn check_resumable(cfg: &TrainConfig, ckpts: &CheckpointDir, config_toml: &str) -> Result<()> {
+    let stages = [(Stage::Pretrain, &cfg.pretrain), (Stage::Finetune, &cfg.finetune)];
+    let latest: Vec<PathBuf> = stages.iter().filter(|(_, c)| c.as_ref().is_some_and(|c| c.enabled)).filter_map(|(s, _)| ckpts.latest(s.name())).collect();
+    if latest.is_empty() {
+        return Err(Error::invalid(
+            cfg.out_dir.display().to_string(),
+            format!("--resume: the run folder holds no checkpoint to resume from ({} has no pretrain-step*/finetune-step* file of an enabled stage); leave out --resume to start a new run", ckpts.dir().display()),
+        ));
+    }
+    for path in latest {
+        let ck = load(&path)?;
+        resume_changes(&path.display().to_string(), &ck.state.config, config_toml)?;
+    }
+    Ok(())
 }

@@ -60,7 +60,7 @@ fn resuming_after_a_kill_logs_each_step_once_and_refuses_another_network() {
     assert_eq!(logged_steps(&cfg.out_dir), [1, 2, 3]);
 
     let other = pretrain_only(dir.path(), "run", |t| t.replace("model = \"tiny\"", "model = \"tiny\"\nmaxdisp = 96"));
-    let err = trainer(other, true, None).unwrap().run().unwrap_err().to_string();
+    let err = trainer(other, true, None).and_then(|mut t| t.run()).unwrap_err().to_string();
     assert!(err.contains("cannot resume: the network changed") && err.contains("maxdisp: (unset) -> 96") && err.contains("step00000002"), "{err}");
     assert_eq!(logged_steps(&cfg.out_dir), [1, 2, 3], "a refused resume touches nothing");
 

@@ -256,7 +256,7 @@ pub fn save_safetensors<'a>(tensors: impl IntoIterator<Item = (&'a str, &'a Tens
     let path = path.as_ref();
     let list: Vec<(&str, Tensor)> = tensors.into_iter().map(|(k, t)| (k, t.to_device(tch::Device::Cpu).contiguous())).collect();
     crate::fs::atomic_write_with(path, |tmp| {
-        Tensor::write_safetensors(&list, tmp).map_err(|e| Error::checkpoint(path, format!("cannot write: {e}")))
+        Tensor::write_safetensors(&list, tmp).map_err(|e| Error::checkpoint(path, format!("cannot write: {}", crate::error::torch_text(&e))))
     })
 }
 
@@ -292,12 +292,8 @@ fn state_dict(root: Value, key: Option<&str>) -> std::result::Result<Vec<(String
         return tensor_entries(entries);
     }
     let keys: Vec<String> = entries.iter().filter_map(|(k, _)| k.as_str().map(str::to_string)).collect();
-    let wanted: Vec<&str> = match key {
-        Some(k) => vec![k],
-        None => NESTED_KEYS.to_vec(),
-    };
     let mut entries = entries;
-    for want in wanted {
+    for want in wanted_keys(key) {
         if let Some(i) = entries.iter().position(|(k, v)| k.as_str() == Some(want) && matches!(v, Value::Dict(_))) {
             let (_, Value::Dict(inner)) = entries.swap_remove(i) else { unreachable!() };
             if inner.iter().any(|(_, v)| matches!(v, Value::Tensor(_))) {
@@ -315,7 +311,18 @@ fn state_dict(root: Value, key: Option<&str>) -> std::result::Result<Vec<(String
             }
         }
     }
-    Err(format!("no state dict found (top-level keys: {}); pass the key that holds it", keys.join(", ")))
+    let tensorless: Vec<&str> = keys.iter().map(String::as_str).filter(|k| wanted_keys(key).contains(k)).collect();
+    let found = if tensorless.is_empty() { String::new() } else { format!("; {} hold(s) no tensors", tensorless.join(", ")) };
+    Err(format!(
+        "no state dict of tensors found (top-level keys: {}{found}); name the entry that holds it with `smf convert --state-dict-key KEY` \
+         (Checkpoint::open_with_key in the library)",
+        keys.join(", ")
+    ))
+}
+
+/// The keys a nested state dict is looked for under: `key`, else [`NESTED_KEYS`].
+fn wanted_keys(key: Option<&str>) -> Vec<&str> {
+    key.map_or_else(|| NESTED_KEYS.to_vec(), |k| vec![k])
 }
 
 /// What a non-tensor pickle value is, for messages.

@@ -352,14 +352,18 @@ fn reduce<R: Read + std::io::Seek>(f: Value, args: Value, st: &mut Storages<'_, 
                 size.as_ints().ok_or("bad tensor size")?,
                 stride.as_ints().ok_or("bad tensor stride")?,
             );
+            if offset < 0 || size.iter().chain(&stride).any(|v| *v < 0) {
+                return Err(format!("tensor of size {size:?}, stride {stride:?}, offset {offset} in storage {key}: negative sizes, strides or offsets are not supported (torch.save never writes them)"));
+            }
             let flat = st.get(*kind, key)?;
             let numel: i64 = size.iter().product();
             let needed = if numel == 0 { 0 } else { offset + size.iter().zip(&stride).map(|(s, t)| (s - 1) * t).sum::<i64>() + 1 };
             if needed > flat.size()[0] {
                 return Err(format!("tensor of size {size:?} reaches past its storage {key}"));
             }
-            let t = flat.f_as_strided(size.as_slice(), stride.as_slice(), offset).map_err(|e| e.to_string())?;
-            Ok(Value::Tensor(t.contiguous()))
+            let t = flat.f_as_strided(size.as_slice(), stride.as_slice(), offset).map_err(|e| crate::error::torch_text(&e))?;
+            // a stride-0 view may stand for more elements than memory holds: an error, not a panic
+            Ok(Value::Tensor(t.f_contiguous().map_err(|e| format!("tensor of size {size:?}: {}", crate::error::torch_text(&e)))?))
         }
         ("torch._utils", "_rebuild_parameter") | ("torch._utils", "_rebuild_parameter_with_state") if !args.is_empty() => {
             Ok(args.swap_remove(0))

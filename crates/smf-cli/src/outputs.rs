@@ -1,0 +1,36 @@
+//! The rule every command follows before it writes anything: no output is one of its inputs
+//! (under any spelling: relative, absolute, through a symlink or `..`), and no two outputs are
+//! the same file.
+
+use anyhow::{bail, Result};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// One spelling per file: absolute, with the folder resolved where it exists (symlinks, `..`).
+pub fn same_file_key(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    match (abs.parent().and_then(|d| d.canonicalize().ok()), abs.file_name()) {
+        (Some(dir), Some(name)) => dir.join(name),
+        _ => abs,
+    }
+}
+
+/// Refuse `outputs` (the flag asking for each, and its file) when one of them is one of
+/// `inputs` (what each is, and its file) or two of them are the same file.
+pub fn check_distinct(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)]) -> Result<()> {
+    let inputs: HashMap<PathBuf, &(String, PathBuf)> = inputs.iter().map(|i| (same_file_key(&i.1), i)).collect();
+    let mut written: HashMap<PathBuf, &str> = HashMap::new();
+    for (flag, p) in outputs {
+        let key = same_file_key(p);
+        if let Some((what, input)) = inputs.get(&key) {
+            bail!("{flag} {}: would overwrite an input, the {what} {}; write the outputs elsewhere", p.display(), input.display());
+        }
+        if let Some(other) = written.insert(key, flag) {
+            bail!("{other} and {flag} would both write {}; give them different files or folders", p.display());
+        }
+    }
+    Ok(())
+}
