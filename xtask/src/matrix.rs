@@ -2,7 +2,7 @@
 //! (`ATEN_CPU_CAPABILITY=default`, `avx2` and, where the CPU has it, `avx512`) and at 1 and 2
 //! intra-op threads, so that a result which holds only for the kernels and thread count of the
 //! machine it was written on is caught here. `cargo xtask test` runs the cheap part of it (the
-//! tests most sensitive to summation order, in the cells the plain run did not cover).
+//! tests most sensitive to summation order, in one or two cells the plain run does not cover).
 
 use anyhow::{bail, Result};
 use std::process::Command;
@@ -62,17 +62,15 @@ pub fn full(flags: &str) -> Vec<Cell> {
     caps.iter().flat_map(|&capability| [1, 2].map(|threads| Cell { capability, threads })).collect()
 }
 
-/// The cells of the cheap part: the full matrix without the cell a plain `cargo test` runs in
-/// (the CPU's best kernels at `plain_threads`), and without the middle capability's 2-thread
-/// cell on an AVX-512 CPU (its 1-thread cell and the other capabilities bracket it).
+/// The cells of the cheap part: ATen's portable kernels at one thread (the setting furthest from
+/// a plain run's best kernels at every core), and on an AVX-512 CPU its AVX-512 kernels at the other
+/// thread count than the plain run's (the combination the suite was first seen to fail in).
 pub fn cheap(flags: &str, plain_threads: u32) -> Vec<Cell> {
-    let cells = full(flags);
-    let best = cells.last().map(|c| c.capability).unwrap_or("default");
+    let mut cells = vec![Cell { capability: "default", threads: 1 }];
+    if has_avx512(flags) {
+        cells.push(Cell { capability: "avx512", threads: if plain_threads == 1 { 2 } else { 1 } });
+    }
     cells
-        .into_iter()
-        .filter(|c| !(c.capability == best && c.threads == plain_threads))
-        .filter(|c| !(best == "avx512" && c.capability == "avx2" && c.threads == 2))
-        .collect()
 }
 
 /// The thread count a plain `cargo test` gets: `OMP_NUM_THREADS` when set, else the core count.
@@ -141,10 +139,11 @@ mod tests {
     }
 
     #[test]
-    fn the_cheap_part_leaves_out_the_plain_runs_cell() {
+    fn the_cheap_part_is_the_portable_kernels_at_one_thread_and_avx512_at_the_other_count() {
         let c = |capability, threads| Cell { capability, threads };
-        assert_eq!(cheap(AVX2, 2), vec![c("default", 1), c("default", 2), c("avx2", 1)]);
-        assert_eq!(cheap(AVX512, 2), vec![c("default", 1), c("default", 2), c("avx2", 1), c("avx512", 1)]);
-        assert_eq!(cheap(AVX2, 1), vec![c("default", 1), c("default", 2), c("avx2", 2)]);
+        assert_eq!(cheap(AVX2, 2), vec![c("default", 1)]);
+        assert_eq!(cheap(AVX512, 2), vec![c("default", 1), c("avx512", 1)]);
+        assert_eq!(cheap(AVX512, 1), vec![c("default", 1), c("avx512", 2)]);
+        assert!(cheap(AVX512, 2).iter().all(|cell| full(AVX512).contains(cell)));
     }
 }
