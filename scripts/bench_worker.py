@@ -7,7 +7,12 @@ Commands:
   {"cmd": "setup", "case": KIND, "dir": D, "threads": N, "device": "cpu"|"cuda", "tf32": b, "bf16": b, "params": {...}}
       build the reference for KIND with random weights, write `D/weights.safetensors` (official
       names) and `D/inputs.safetensors`, run it once and write `D/outputs.safetensors` (`out0`, ...)
-      so the Rust side can check that it computes the same thing; answers {"ok": true, "info": ...}.
+      so the Rust side can check that it computes the same thing; answers {"ok": true, "info": ...}
+      (`info.flops`: the forward's FLOPs, counted from shapes by torch.utils.flop_counter, for the
+      encoders and whole networks). With `params.autocast = "bf16"` the reference runs under
+      `torch.autocast(device, dtype=torch.bfloat16)` (the training step: its forward passes and
+      losses, see scripts/train_step_ref.py), and `D/outputs_fp32.safetensors` holds its float32
+      outputs beside.
   {"cmd": "run"}    one timed forward: {"ms": float, "peak_rss_mb": float}
   {"cmd": "quit"}
 
@@ -16,6 +21,8 @@ gwc_volume / concat_volume / warped_volume / hourglass / cfnet (the official-CFN
 scripts/stereo_cfnet_names.py), smformer (the whole network, scripts/smformer_ref.py), train_step
 (one self-supervised training step, scripts/train_step_ref.py), onnx.
 """
+import contextlib
+import copy
 import json
 import pathlib
 import sys
@@ -150,7 +157,7 @@ def train_step(p):
     AdamW, EMA, queue). Outputs: the first step's photo, smooth and teacher terms."""
     import train_step_ref
 
-    step = train_step_ref.TrainStep(p["config"])
+    step = train_step_ref.TrainStep(p["config"], autocast=p.get("autocast") == "bf16")
     save_file({k: v.contiguous() for k, v in step.model.vfm_weights().items()}, str(pathlib.Path(p["dir"]) / "vfm.safetensors"))
     return step.model, smformer_ref.stereo_weights(step.model), train_step_ref.inputs(p["h"], p["w"]), step.step
 
@@ -176,6 +183,24 @@ def onnx(p):
         return [torch.from_numpy(session.run(None, {"left": left.numpy(), "right": right.numpy()})[0])]
 
     return None, {}, inputs, forward
+
+
+# the cases whose forward's FLOPs the line reports (encoders and whole networks)
+COUNTED = ("sam", "dinov2", "cfnet", "smformer")
+
+
+def count_flops(forward):
+    """FLOPs of one float32 forward (matrix products, convolutions, attention), from the shapes."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with torch.inference_mode(), counter:
+        forward()
+    return counter.get_total_flops()
+
+
+def save_outputs(outs, path):
+    save_file({f"out{i}": o.float().cpu().contiguous() for i, o in enumerate(outs)}, str(path))
 
 
 CASES = {"sam": sam, "dinov2": dinov2, "gwc_volume": gwc_volume, "concat_volume": concat_volume,
@@ -215,12 +240,26 @@ class Worker:
         args = [inputs[k].to(self.device, dtype if k == "input" else torch.float32) for k in inputs]
         if self.device.type == "cuda":
             torch.set_default_device(self.device)  # the CFNet re-creation builds aranges without a device
-        self.forward = lambda: forward(*args)
+        autocast = msg["params"].get("autocast") == "bf16"
+        info = {"torch": torch.__version__, "threads": torch.get_num_threads(), "dtype": str(dtype)}
+        if msg["case"] in COUNTED:
+            info["flops"] = count_flops(lambda: forward(*args))
+        if autocast:
+            # the training step changes its weights: its float32 twin steps from a copy
+            fp32 = getattr(forward, "__self__", None)
+            fp32 = copy.deepcopy(fp32).fp32_step if fp32 is not None else forward
+            with torch.inference_mode():
+                save_outputs(fp32(*args), out / "outputs_fp32.safetensors")
+        # the training step enters autocast itself, around its forward passes only
+        ctx = (lambda: torch.autocast(self.device.type, dtype=torch.bfloat16)) if autocast and msg["case"] != "train_step" else contextlib.nullcontext
+        def run():
+            with ctx():
+                return forward(*args)
+        self.forward = run
         with torch.inference_mode():
             outs = self.forward()
         self.sync()
-        save_file({f"out{i}": o.float().cpu().contiguous() for i, o in enumerate(outs)}, str(out / "outputs.safetensors"))
-        info = {"torch": torch.__version__, "threads": torch.get_num_threads(), "dtype": str(dtype)}
+        save_outputs(outs, out / "outputs.safetensors")
         if msg["case"] == "dinov2":
             info["attn_implementation"] = model.config._attn_implementation
         return {"ok": True, "info": info}

@@ -78,7 +78,8 @@ def sample_pixels(h, w, gen):
 class TrainStep:
     """The model, its key encoder, queue and optimiser, and one step on fixed inputs."""
 
-    def __init__(self, cfg, seed=0):
+    def __init__(self, cfg, seed=0, autocast=False):
+        self.autocast = autocast  # forward passes under torch.autocast(bf16), losses in float32
         self.model = smformer_ref.build(cfg, seed).train()
         for m in self.model.modules():
             if isinstance(m, (nn.BatchNorm2d, nn.BatchNorm3d)):
@@ -109,17 +110,33 @@ class TrainStep:
         return (losses[0] + losses[1]) / 2, torch.cat(keys)
 
     def losses(self, left, right, aug_left, aug_right, teacher):
+        """The loss terms and the keys to enqueue: the forward passes under the step's autocast,
+        the terms in float32 (as smf-train's `steps`)."""
+        with torch.autocast(left.device.type, dtype=torch.bfloat16, enabled=self.autocast):
+            maps, d_aug, d_right, feats = self.passes(left, right, aug_left, aug_right)
+        with torch.autocast(left.device.type, enabled=False):
+            maps, d_aug, d_right = [m.float() for m in maps], d_aug.float(), d_right.float()
+            return self.terms(left, right, teacher, maps, d_aug, d_right, [{k: v.float() for k, v in f.items()} for f in feats])
+
+    def passes(self, left, right, aug_left, aug_right):
+        """The standard branch's maps, the augmented branch's disparity, the right view's, and the
+        standard and key features."""
         h, w = left.shape[2:]
         self.key.to(left.device)  # the worker places the model; the key encoder follows it
         fl, fr = self.features(self.model.feature_extraction, left, right)
         maps = self.model.cascade(fl, fr, h, w, maps=True)
-        d_left = maps[-1]
         with torch.no_grad():
             kl, kr = self.features(self.key, aug_left, aug_right)
         d_aug = self.model.cascade(kl, kr, h, w, maps=False)[0]
         with torch.no_grad():
             sl, sr = self.features(self.model.feature_extraction, right.flip(3), left.flip(3))
             d_right = self.model.cascade(sl, sr, h, w, maps=False)[0].flip(2)
+        return maps, d_aug, d_right, (fl, fr, kl, kr)
+
+    def terms(self, left, right, teacher, maps, d_aug, d_right, feats):
+        fl, fr, kl, kr = feats
+        d_left = maps[-1]
+        with torch.no_grad():
             d_r_at_l, in_view = warp(d_right.unsqueeze(1), d_left.detach().unsqueeze(1))
             mask = ((d_left.detach().unsqueeze(1) - d_r_at_l).abs() <= TAU_WARP).float() * in_view
         flc, keys = self.contrastive(fl, fr, kl, kr)
@@ -149,6 +166,11 @@ class TrainStep:
                 self.queue[idx] = keys
                 self.slot = (self.slot + keys.shape[0]) % QUEUE
         return [terms[k].detach().reshape(1) for k in ("photo", "smooth", "teacher")]  # smf-bench's TERMS
+
+    def fp32_step(self, *inputs):
+        """[`step`] in float32 (the mixed-precision line's twin)."""
+        self.autocast = False
+        return self.step(*inputs)
 
 
 def inputs(h, w):

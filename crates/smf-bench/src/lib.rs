@@ -7,12 +7,14 @@
 //!   here and in a persistent PyTorch worker (`scripts/bench_worker.py`) on the same weights and
 //!   inputs (written once to safetensors by the worker, read by both), with the same thread count,
 //!   alternating the two sides, median of N after warm-up, printing one contract line per case:
-//!   `bench <name> smf_ms=<a> torch_ms=<b> ratio=<a/b> peak_rss_mb=<m> ...`.
+//!   `bench <name> smf_ms=<a> torch_ms=<b> ratio=<a/b> peak_rss_mb=<m> ...`, after a `peak` line
+//!   with the machine's measured fp32 and bf16 matrix-product throughput ([`peak`]).
 
 pub mod case;
 pub mod harness;
 pub mod memory;
 pub mod options;
+pub mod peak;
 pub mod profile;
 pub mod stats;
 pub mod suite;

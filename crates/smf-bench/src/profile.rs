@@ -16,7 +16,7 @@ use std::time::Instant;
 /// The profile lines of `case` (its header line first).
 pub fn profile_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &BenchOptions) -> Result<Vec<String>> {
     let name = case.name();
-    let (mut ours, n) = crate::harness::set_up(case, worker, dir, opts)?;
+    let (mut ours, n, _) = crate::harness::set_up(case, worker, dir, opts)?;
     for _ in 0..opts.warmup {
         ours()?;
     }

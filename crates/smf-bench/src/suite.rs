@@ -11,8 +11,10 @@ use smf_vfm::SamConfig;
 /// networks against the whole-network reference: `tiny` at 256×512, the main job's `dinov2_vit_s`
 /// at 512×768 (Motorcycle's evaluation size) and `sam_vit_b` at 384×1248 (KITTI), and one training
 /// step of the main job (`dinov2_vit_s`, its 256×448 crop, the dual-branch objective). On CUDA the
-/// KITTI-size ViT-L encoder and `sam_vit_l` forward (the headline number) are added.
-pub fn default_cases(cuda: bool) -> Vec<Case> {
+/// KITTI-size ViT-L encoder and `sam_vit_l` forward (the headline number) are added. With `bf16`
+/// (issue #27) the encoder, the main job's network and its training step follow again under bf16
+/// autocast ([`Case::Bf16`]).
+pub fn default_cases(cuda: bool, bf16: bool) -> Vec<Case> {
     let mut cases = vec![
         Case::Sam { cfg: SamConfig::vit_b(), h: 512, w: 768 },
         Case::Dinov2 { cfg: Dinov2Config::vit_s().with_taps(&[2, 5, 8, 11]), h: 518, w: 518 },
@@ -28,6 +30,10 @@ pub fn default_cases(cuda: bool) -> Vec<Case> {
     ];
     if !cuda {
         cases.push(Case::Onnx { h: 256, w: 512 });
+    }
+    if bf16 {
+        let twins: Vec<Case> = cases.iter().filter(|c| matches!(c, Case::Dinov2 { .. } | Case::TrainStep { .. }) || c.name() == "smformer_dinov2_vit_s_512x768").cloned().collect();
+        cases.extend(twins.into_iter().map(|c| Case::Bf16(Box::new(c))));
     }
     if cuda {
         cases.push(Case::Sam { cfg: SamConfig::vit_l(), h: 384, w: 1248 });
@@ -50,7 +56,16 @@ pub fn smoke_cases() -> Vec<Case> {
         Case::SmFormer { preset: "tiny".into(), h: 64, w: 256 },
         Case::TrainStep { preset: "tiny".into(), h: 64, w: 256 },
         Case::Onnx { h: 64, w: 128 },
+        Case::Bf16(Box::new(Case::Dinov2 { cfg: Dinov2Config::tiny(), h: 56, w: 84 })),
+        Case::Bf16(Box::new(Case::SmFormer { preset: "tiny".into(), h: 64, w: 256 })),
+        Case::Bf16(Box::new(Case::TrainStep { preset: "tiny".into(), h: 64, w: 256 })),
     ]
+}
+
+/// Whether the default list takes the bf16 cases: on CUDA, on a CPU with native bf16, or when a
+/// pattern of `--only` names them (on a CPU that emulates bf16 they take many times the fp32 time).
+pub fn wants_bf16(cuda: bool, patterns: &[String]) -> bool {
+    cuda || smf_core::cpu::native_bf16() == Some(true) || patterns.iter().any(|p| p.contains("bf16"))
 }
 
 /// What `smf-bench --smoke` runs (the device check's CPU dry run among others): the smoke cases

@@ -33,13 +33,46 @@ fn every_reference_kind_runs_side_by_side_on_the_same_weights() {
         // the random tiny SMFormer amplifies float noise tenfold (smf-stereo's smformer_reference
         // test); its training step's smoothness term measured 9e-4 (the main job's dinov2_vit_s at
         // 256×448: every compared term ≤ 1.6e-5)
-        let tol = match case {
+        let tol = match &case {
             Case::SmFormer { .. } => 1e-3,
             Case::TrainStep { .. } => 5e-3,
+            Case::Bf16(inner) => bf16_tolerance(inner),
             _ => 1e-4,
         };
         assert!(err <= tol, "{}: our outputs differ from the reference's by {err}", case.name());
+        assert_eq!(line.max_rel_err_fp32.is_some(), case.fp32_twin().is_some(), "{text}");
+        if let (Some(e32), Some(ms)) = (line.max_rel_err_fp32, line.smf_fp32_ms) {
+            assert!(e32 > 0.0 && e32 <= tol, "{}: bf16 against fp32 {e32}", case.name());
+            assert!(ms > 0.0 && field(&text, "smf_fp32_ms") > 0.0 && field(&text, "max_rel_err_fp32") == format!("{e32:.1e}").parse::<f64>().unwrap(), "{text}");
+        }
+        let counted = matches!(case.fp32_twin().unwrap_or(&case), Case::Sam { .. } | Case::Dinov2 { .. } | Case::Cfnet { .. } | Case::SmFormer { .. });
+        assert_eq!(line.gflop.is_some(), counted, "{text}");
+        if let Some(g) = line.gflop {
+            assert!(g > 0.0 && field(&text, "gflops") >= 0.0, "{text}");
+        }
     }
+}
+
+/// Mixed precision against PyTorch's autocast and against fp32, at 2 threads on this AVX2 CPU
+/// (bf16 emulated): DINOv2 0 and 5.3e-3, the training step's terms 1.6e-2 and 3.4e-2, the random
+/// `tiny` SMFormer's `pred2_s4` 0.96 and 0.74 (the network that moves 1.4e-4 under a 1e-6
+/// perturbation of its features, see above; its accuracy in bf16 is the shipped network's test in
+/// smf-stereo). About twice each.
+fn bf16_tolerance(inner: &Case) -> f64 {
+    match inner {
+        Case::Dinov2 { .. } => 1e-2,
+        Case::TrainStep { .. } => 0.1,
+        _ => 2.0,
+    }
+}
+
+#[test]
+fn the_peak_line_measures_both_precisions() {
+    let p = smf_bench::peak::measure(64, 2, tch::Device::Cpu).unwrap();
+    assert!(p.fp32_gflops > 0.0 && p.bf16_gflops > 0.0 && p.n == 64, "{p:?}");
+    let text = p.to_string();
+    assert!(text.starts_with("peak matmul=64^3 threads=") && text.contains(" bf16_speedup=") && text.contains(" native_bf16="), "{text}");
+    assert_eq!(field(&text, "fp32_gflops"), format!("{:.1}", p.fp32_gflops).parse::<f64>().unwrap(), "{text}");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! one `bench <name> smf_ms=… torch_ms=… ratio=…` line per case.
 
 use clap::Parser;
-use smf_bench::suite::{default_cases, select, smoke_cli_cases};
+use smf_bench::suite::{default_cases, select, smoke_cli_cases, wants_bf16};
 use smf_bench::Case;
 use smf_bench::{profile_case, run_case, BenchOptions, TorchWorker};
 use std::path::PathBuf;
@@ -51,13 +51,19 @@ struct Args {
     profile: bool,
 }
 
+/// The `peak` line's matrix size.
+const PEAK_N: i64 = 2048;
+
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
         .unwrap_or_else(|| "unknown".into());
     let nproc = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
-    format!("nproc={nproc} cpu={cpu:?} torch={}", env!("SMF_TORCH_VERSION"))
+    // the instruction sets the fp32 and bf16 kernels choose between
+    let wanted = ["avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "bf16", "sve"];
+    let flags = smf_core::cpu::CpuInfo::current().flags.as_ref().map_or_else(|| "unknown".to_string(), |f| wanted.iter().filter(|w| f.iter().any(|g| g == *w)).copied().collect::<Vec<_>>().join(","));
+    format!("nproc={nproc} cpu={cpu:?} flags={flags:?} torch={}", env!("SMF_TORCH_VERSION"))
 }
 
 /// A benchmark counts only from a quiet machine: say so loudly when the 1-minute load average
@@ -94,7 +100,8 @@ fn main() -> ExitCode {
         eprintln!("smf-bench: {e}");
         return ExitCode::FAILURE;
     }
-    let mut cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda()) }, &args.only);
+    let bf16 = wants_bf16(device.is_cuda(), &args.only);
+    let mut cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda(), bf16) }, &args.only);
     if args.profile {
         cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. }));
     }
@@ -111,6 +118,16 @@ fn main() -> ExitCode {
     println!("# smf-bench device={} threads={} n={} warmup={} tf32={} bf16={}", opts.device_name(), opts.threads, opts.n, opts.warmup, opts.tf32, opts.bf16);
     println!("# machine {} loadavg=\"{}\"", machine(), loadavg());
     warn_if_loaded();
+    if !bf16 && !args.smoke {
+        println!("# bf16 cases left out ({}; --only bf16 runs them, emulated)", smf_core::cpu::CpuInfo::current().bf16_report());
+    }
+    if !args.profile {
+        tch::set_num_threads(opts.threads);
+        match smf_bench::peak::measure(if args.smoke { 256 } else { PEAK_N }, opts.n.max(3), device) {
+            Ok(p) => println!("{p}"),
+            Err(e) => println!("peak error={:?}", e.to_string()),
+        }
+    }
     let mut worker = match TorchWorker::start() {
         Ok(w) => w,
         Err(e) => {

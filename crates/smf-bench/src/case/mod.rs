@@ -46,6 +46,10 @@ pub enum Case {
     /// The shipped `dinov2_vit_s` network on a Motorcycle crop: our `Predictor` against its
     /// `smf export --format onnx` graph under onnxruntime (CPU).
     Onnx { h: i64, w: i64 },
+    /// The inner case in mixed precision on both sides: ours under `smf_core::autocast` to bf16
+    /// (with the network's float32 islands), the reference under `torch.autocast(device,
+    /// dtype=torch.bfloat16)`; the line also gives our fp32 time and the error against fp32.
+    Bf16(Box<Case>),
 }
 
 impl Case {
@@ -62,6 +66,7 @@ impl Case {
             Case::SmFormer { preset, h, w } => format!("smformer_{preset}_{h}x{w}"),
             Case::TrainStep { preset, h, w } => format!("train_step_{preset}_{h}x{w}"),
             Case::Onnx { h, w } => format!("onnxruntime_dinov2_vit_s_{h}x{w}"),
+            Case::Bf16(inner) => format!("{}_bf16", inner.name()),
         }
     }
 
@@ -74,6 +79,11 @@ impl Case {
             Case::TrainStep { preset, h, w } => Some(("train_step", network_params(preset, *h, *w)?)),
             Case::Cfnet { h, w, maxdisp } => Some(("cfnet", serde_json::json!({"h": h, "w": w, "maxdisp": maxdisp}))),
             Case::Onnx { h, w } => Some(("onnx", serde_json::json!({"h": h, "w": w}))),
+            Case::Bf16(inner) => {
+                let (kind, mut params) = inner.reference()?;
+                params.as_object_mut()?.insert("autocast".into(), "bf16".into());
+                Some((kind, params))
+            }
             other => cost::reference(other),
         }
     }
@@ -83,6 +93,7 @@ impl Case {
     pub fn max_runs(&self) -> Option<usize> {
         match self {
             Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } | Case::TrainStep { .. } => Some(5),
+            Case::Bf16(inner) => inner.max_runs(),
             _ => None,
         }
     }
@@ -91,6 +102,7 @@ impl Case {
     pub fn prepare(&self, dir: &Path, opts: &BenchOptions) -> Result<()> {
         match self {
             Case::Onnx { h, w } => network::onnx_prepare(*h, *w, dir, opts),
+            Case::Bf16(inner) => inner.prepare(dir, opts),
             _ => Ok(()),
         }
     }
@@ -103,10 +115,30 @@ impl Case {
             Case::Cfnet { maxdisp, .. } => network::cfnet(*maxdisp, dir, opts),
             Case::SmFormer { preset, .. } => network::smformer(preset, dir, opts),
             Case::Onnx { .. } => network::onnx(dir, opts),
-            Case::TrainStep { preset, .. } => train::train_step(preset, dir, opts),
+            Case::TrainStep { preset, .. } => train::train_step(preset, dir, opts, None),
+            Case::Bf16(inner) => bf16(inner, dir, opts),
             other => cost::build(other, dir, opts),
         }
     }
+
+    /// The float32 case a mixed-precision one is measured beside.
+    pub fn fp32_twin(&self) -> Option<&Case> {
+        match self {
+            Case::Bf16(inner) => Some(inner),
+            _ => None,
+        }
+    }
+}
+
+/// `inner` under autocast to bf16: the training step's forward passes only (backward, AdamW and
+/// the EMA stay float32, as in the trainer), every other case's whole forward.
+fn bf16(inner: &Case, dir: &Path, opts: &BenchOptions) -> Result<Forward> {
+    let kind = tch::Kind::BFloat16;
+    if let Case::TrainStep { preset, .. } = inner {
+        return train::train_step(preset, dir, opts, Some(kind));
+    }
+    let (mut f, device) = (inner.build(dir, opts)?, opts.device);
+    Ok(Box::new(move || smf_core::autocast::autocast(device, kind, &mut f)))
 }
 
 /// The worker's parameters of a whole-network case: the preset's reference config and the crop.

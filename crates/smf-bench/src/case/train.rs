@@ -21,8 +21,9 @@ use tch::Tensor;
 /// The terms both sides report, in order.
 const TERMS: [&str; 3] = ["photo", "smooth", "teacher"];
 
-/// The main job's network for `preset` with the worker's weights, its optimiser and a full queue.
-pub(super) fn train_step(preset: &str, dir: &Path, opts: &BenchOptions) -> Result<Forward> {
+/// The main job's network for `preset` with the worker's weights, its optimiser and a full queue;
+/// the step's forward passes under autocast to `autocast` when given (as `[<stage>] precision`).
+pub(super) fn train_step(preset: &str, dir: &Path, opts: &BenchOptions, autocast: Option<tch::Kind>) -> Result<Forward> {
     let cfg = smf_stereo::reference::reference_config(&StereoConfig::preset(preset)?)?;
     let net = TrainNet::new(&cfg, opts.device)?;
     smf_stereo::reference::load_weights(&net.vs, &net.model, &dir.join("weights.safetensors"), &dir.join(smf_stereo::reference::VFM_FILE))?;
@@ -37,24 +38,19 @@ pub(super) fn train_step(preset: &str, dir: &Path, opts: &BenchOptions) -> Resul
     let mut input = |k: &str| take(&mut inputs, k, "inputs", opts.device);
     let (left, right, aug_left, aug_right, teacher) = (input("left")?, input("right")?, input("aug_left")?, input("aug_right")?, input("teacher")?);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let opts_device = opts.device;
     Ok(Box::new(move || {
         opt.zero_grad();
-        let out = self_supervised(
-            &net,
-            &queue,
-            Pair { left: &left, right: &right },
-            Pair { left: &aug_left, right: &aug_right },
-            Some(&teacher),
-            &losses,
-            bn_train,
-            &mut rng,
-        )?;
+        let out = smf_core::autocast::maybe(opts_device, autocast, || {
+            let (standard, augmented) = (Pair { left: &left, right: &right }, Pair { left: &aug_left, right: &aug_right });
+            self_supervised(&net, &queue, standard, augmented, Some(&teacher), &losses, bn_train, &mut rng)
+        })?;
         out.objective.total.backward();
         if !opt.step(lr).applied {
             return Err(Error::invalid("train_step", "the optimiser skipped the step (a non-finite gradient)"));
         }
         net.ema.update(losses.contrastive.momentum)?;
-        queue.enqueue(&out.new_keys)?;
+        queue.enqueue(&out.new_keys.f_to_kind(tch::Kind::Float)?)?;
         let value = |k: &str| out.objective.values.iter().find(|(n, _)| *n == k).map(|(_, v)| Tensor::from_slice(&[*v as f32]));
         TERMS.iter().map(|k| value(k).ok_or_else(|| Error::invalid("train_step", format!("no {k} term")))).collect()
     }))
