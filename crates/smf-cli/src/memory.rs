@@ -42,11 +42,17 @@ pub fn estimate_bytes(cfg: &StereoConfig, width: usize, height: usize) -> f64 {
     attention + backbone + volume + features
 }
 
+/// How many forward estimates one training sample takes. Measured: a `tiny` pre-training step
+/// at 224×448 on CPU peaked 1.03 GiB per sample above the process (batch 1: 1.18 GiB, batch 4:
+/// 4.27 GiB), 16.5 times [`estimate_bytes`]; half of that, so the check refuses only what
+/// cannot fit.
+const TRAIN_FACTOR: f64 = 8.0;
+
 /// Bytes one training step over `batch` samples of `crop` (`[height, width]`) is estimated to
-/// need: twice the forward pass's, per sample (the forward activations are kept for the backward
-/// pass, which allocates their gradients). A low estimate: it refuses only what cannot fit.
+/// need at the least (the forward activations are kept for the backward pass, the backward
+/// allocates their gradients, the dual branch runs the network more than once).
 pub fn train_step_bytes(cfg: &StereoConfig, batch: usize, crop: [usize; 2]) -> f64 {
-    2.0 * batch as f64 * estimate_bytes(cfg, crop[1], crop[0])
+    TRAIN_FACTOR * batch as f64 * estimate_bytes(cfg, crop[1], crop[0])
 }
 
 /// Bytes this process may still allocate: the smaller of the system's available memory

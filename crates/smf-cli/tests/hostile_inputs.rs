@@ -433,8 +433,9 @@ fn training_configs_that_cannot_train_are_refused_before_the_run_starts() {
 fn sigterm_before_the_first_step_finishes_exits_at_once() {
     let dir = scratch().join("sigterm_first");
     std::fs::create_dir_all(&dir).unwrap();
-    // steps of this size take seconds on any CPU: the signal arrives during the first
-    let mut child = train_command_with(&dir, &short_config(100_000, 2, [384, 768])).spawn().unwrap();
+    // the largest crop of the synthetic scenes: a step of 2 takes half a minute on a 2-core Zen 3,
+    // seconds on any CPU, and the signal follows the run folder's config.toml within 20 ms
+    let mut child = train_command_with(&dir, &short_config(100_000, 2, [224, 448])).spawn().unwrap();
     let started = (0..3000).any(|_| {
         std::thread::sleep(std::time::Duration::from_millis(20));
         dir.join("run/config.toml").is_file()
