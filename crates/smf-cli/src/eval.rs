@@ -244,7 +244,6 @@ mod tests {
     use super::*;
     use smf_data::formats::{read_disparity, read_image};
     use smf_data::metrics::BoosterMetrics;
-    use crate::model::config;
     use smf_data::{Crop, Plane};
 
     /// A Motorcycle crop with GT, a nonocc mask (x < 60), objects (nearer than the median) and materials (by
