@@ -223,11 +223,37 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
             let s = load_into(&predictor, ck).with_context(|| {
                 format!("loading {} into the {:?} network (--config {name}; a checkpoint only fits the config it was made with)", path.display(), cfg.name)
             })?;
-            eprintln!("loaded {} tensors from {} ({} keys dropped)", s.loaded, path.display(), s.dropped.len());
+            eprintln!("loaded {} tensors from {}{}", s.loaded, path.display(), dropped_note(&s.dropped));
         }
         None => eprintln!("warning: no --checkpoint: the {:?} network has random weights", cfg.name),
     }
     Ok(predictor)
+}
+
+/// What a training checkpoint holds beside the network, by key prefix, for the load message.
+const TRAINING_STATE: [(&str, &str); 4] = [("optim.", "optimiser moments"), ("key.", "EMA key encoder"), ("queue.", "contrastive key queue"), ("__run_state__", "run position")];
+
+/// The load message's account of the file keys inference does not use: how many, and what they
+/// are (a training checkpoint's optimiser, EMA key encoder, key queue and run position; BatchNorm
+/// counters; anything else by count).
+fn dropped_note(dropped: &[String]) -> String {
+    if dropped.is_empty() {
+        return String::new();
+    }
+    let mut parts: Vec<String> = Vec::new();
+    let mut counted = 0;
+    for (prefix, what) in TRAINING_STATE.iter().chain(&[("", "")]) {
+        let n = match *prefix {
+            "" => dropped.len() - counted,
+            p => dropped.iter().filter(|k| k.starts_with(p)).count(),
+        };
+        counted += n;
+        let what = if prefix.is_empty() { "other (e.g. BatchNorm counters)" } else { what };
+        if n > 0 {
+            parts.push(format!("{n} {what}"));
+        }
+    }
+    format!(" ({} keys dropped, not used for inference: {})", dropped.len(), parts.join(", "))
 }
 
 /// Load an opened checkpoint strictly into the predictor's variables.

@@ -45,7 +45,10 @@ fn a_training_checkpoint_gives_the_same_disparity_as_the_plain_weights() {
     let (a, _) = run(&ck.plain, "plain.pfm");
     let (b, err) = run(&ck.training, "training.pfm");
     assert_eq!(a.data, b.data);
-    assert!(err.contains("keys dropped"), "{err}");
+    // the load message says what the dropped keys are
+    for what in ["keys dropped, not used for inference", "optimiser moments", "EMA key encoder", "1 contrastive key queue", "1 run position"] {
+        assert!(err.contains(what), "{what:?} not in {err}");
+    }
 }
 
 #[test]
