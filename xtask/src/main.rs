@@ -26,6 +26,7 @@ tasks:
            ATEN_CPU_CAPABILITY=default, avx2 (and avx512 where the CPU has it) at 1 and 2 threads
   python   build the `smformer` Python package (python/, pyo3 + maturin) and install it into .venv
   doctor   print the torch version, CUDA availability, device and thread counts
+  install  build `smf` (release) and link it into a folder on PATH: ~/.cargo/bin, or --dir D
   train    the main job: start from the shipped pre-trained `dinov2_vit_s` weights, adapt them
            self-supervised to Motorcycle, evaluate before and after beside OpenCV SGBM
            (args go to `smf train`, e.g. --config F --resume)
@@ -74,6 +75,7 @@ fn dispatch() -> Result<()> {
         "test" => test(&rest),
         "python" => python(),
         "doctor" => doctor(),
+        "install" => install(&rest),
         "train" => train(&rest),
         "teacher" => teacher(&rest),
         "pretrain" => pretrain(&rest),
@@ -420,6 +422,30 @@ fn full_res(extra: &[String]) -> Result<()> {
         cmd.arg("-v").arg(&smf);
     }
     run(cmd.args(infer).args(files).args(extra).current_dir(root()))
+}
+
+/// `cargo xtask install [--dir D]`: build the `smf` binary and link it as `D/smf` (default
+/// `~/.cargo/bin`, which rustup puts on PATH). A link, not a copy: the binary finds libtorch through
+/// this checkout's `.libtorch`, and a later `cargo build --release` updates what the link runs.
+fn install(extra: &[String]) -> Result<()> {
+    setup::ensure()?;
+    let (dir, rest) = take_flag(extra, "--dir")?;
+    if let Some(a) = rest.first() {
+        bail!("install: unknown argument {a:?} (install [--dir D])");
+    }
+    let dir = match dir {
+        Some(d) => PathBuf::from(d),
+        None => PathBuf::from(std::env::var_os("CARGO_HOME").or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cargo").into_os_string())).context("neither CARGO_HOME nor HOME is set: pass --dir D")?).join("bin"),
+    };
+    run(cargo().args(["build", "--quiet", "--release", "-p", "smf-cli"]))?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let (bin, link) = (root().join("target/release/smf"), dir.join("smf"));
+    if link.symlink_metadata().is_ok() {
+        std::fs::remove_file(&link).with_context(|| format!("replacing {}", link.display()))?;
+    }
+    std::os::unix::fs::symlink(&bin, &link).with_context(|| format!("linking {} to {}", link.display(), bin.display()))?;
+    println!("install: {} -> {}", link.display(), bin.display());
+    Ok(())
 }
 
 fn doctor() -> Result<()> {
