@@ -24,6 +24,12 @@ fn check(model: &std::path::Path, p: &Pair, reference: &std::path::Path) -> Hash
     fields(&out, "export ")
 }
 
+/// `smf export`'s temporary folder is gone from `dir`.
+fn no_leftovers(dir: &std::path::Path) {
+    let left: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+}
+
 fn num(m: &HashMap<String, String>, k: &str) -> f64 {
     m[k].parse().unwrap_or_else(|_| panic!("{k} in {m:?}"))
 }
@@ -57,8 +63,7 @@ fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
     if r["hypotheses_differ"].starts_with("0/") {
         assert!(num(&m, "max_abs_err") <= 0.05, "{m:?}");
     }
-    let leftovers: Vec<_> = std::fs::read_dir(&p.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
-    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    no_leftovers(&p.dir);
 }
 
 #[test]
@@ -73,8 +78,7 @@ fn an_export_that_departs_from_smf_infer_is_refused_and_bad_arguments_are_clear_
     // (disparities beyond 32 px) the export departs from it
     fails(&[&["export", "--format", "torchscript", "--max-disp", "32", "--out", s(&ts)][..], &size, &pair, &net].concat(), &["TorchScript export differs from `smf infer` by", "more than the 0.05 px bound", "m.pt not written"]);
     assert!(!ts.exists());
-    let leftovers: Vec<_> = std::fs::read_dir(&p.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
-    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    no_leftovers(&p.dir);
 
     let small = small_pair();
     fails(&[&["export", "--format", "torchscript", "--out", s(&ts), "--check-left", s(&small.left), "--check-right", s(&small.right)][..], &size, &net].concat(), &["--check-left", "189x128", "256x128"]);

@@ -1,7 +1,8 @@
 //! The eval-mode network as a TorchScript module (`smf export`, and the ONNX conversion and
 //! benchmark built on it): traced from our own modules on `[1, 3, H, W]` RGB inputs in 0..1, with
 //! the ImageNet normalisation inside and the weights recorded as constants; it returns the final
-//! disparity `[B, H, W]` (px). The graph runs unpadded, so H and W are multiples of 32.
+//! disparity `[1, H, W]` (px): batch 1, as the trace fixes every shape. The graph runs unpadded,
+//! so H and W are multiples of 32.
 
 use crate::predictor::Predictor;
 use smf_core::{imagenet_normalize, Result};
