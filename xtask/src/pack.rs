@@ -27,7 +27,7 @@ pub const LIMIT_BYTES: u64 = 64 << 20;
 pub const RUN_PATH: &str = "$ORIGIN";
 
 const BINARIES: [(&str, &str); 3] = [("smf-cli", "smf"), ("smf-bench", "smf-bench"), ("smf-dist", "smf-dist-selftest")];
-const SCRIPTS: [&str; 10] = [
+const SCRIPTS: [&str; 11] = [
     "bench_worker.py",
     "stereo_cfnet_names.py",
     "smformer_ref.py",
@@ -38,6 +38,7 @@ const SCRIPTS: [&str; 10] = [
     "device_check.py",
     "pfm.py",
     "export_onnx.py",
+    "export_check.py",
 ];
 const MOTORCYCLE: [&str; 4] = ["im0.png", "im1.png", "disp0GT.pfm", "calib.txt"];
 /// The file that marks a folder as a pack (so that only a pack is ever replaced).
