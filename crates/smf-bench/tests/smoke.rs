@@ -69,7 +69,12 @@ fn bf16_tolerance(inner: &Case) -> f64 {
 #[test]
 fn the_peak_line_measures_both_precisions() {
     let p = smf_bench::peak::measure(64, 2, tch::Device::Cpu).unwrap();
-    assert!(p.fp32_gflops > 0.0 && p.bf16_gflops > 0.0 && p.n == 64, "{p:?}");
+    assert!(p.fp32_gflops > 0.0 && p.bf16_gflops > 0.0 && p.n == 64 && p.bf16_n == 64, "{p:?}");
+    let big = smf_bench::peak::EMULATED_N + 64;
+    if smf_core::cpu::native_bf16() != Some(true) {
+        // the emulated bf16 product is capped (one 2048^3 product would take a minute)
+        assert_eq!(smf_bench::peak::measure(big, 1, tch::Device::Cpu).unwrap().bf16_n, smf_bench::peak::EMULATED_N);
+    }
     let text = p.to_string();
     assert!(text.starts_with("peak matmul=64^3 threads=") && text.contains(" bf16_speedup=") && text.contains(" native_bf16="), "{text}");
     assert_eq!(field(&text, "fp32_gflops"), format!("{:.1}", p.fp32_gflops).parse::<f64>().unwrap(), "{text}");
