@@ -205,6 +205,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let root = a.root.as_ref().context("--root is required")?;
     let ds = pairs::open_dataset(&kind, root, a.split)?;
     let n = a.max_images.map_or(ds.len(), |m| m.min(ds.len()));
+    let mut outputs: Vec<(String, std::path::PathBuf)> = a.csv.iter().map(|p| ("--csv".to_string(), p.clone())).collect();
+    if let Some(dir) = &a.save {
+        outputs.extend((0..n).filter_map(|i| ds.files(i)).map(|f| ("--save".to_string(), dir.join(format!("{}.pfm", f.name)))));
+    }
+    crate::outputs::check_distinct(&crate::outputs::inputs_of(ds.as_ref(), model_args.checkpoint.as_deref()), &outputs)?;
     let predictor = model::predictor(&model_args)?;
     let (mut total, mut lines) = (Vec::new(), Vec::new());
     for i in 0..n {

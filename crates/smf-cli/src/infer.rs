@@ -235,14 +235,7 @@ fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, Pa
 /// Refuse a run whose outputs would overwrite one another or any input (images, GT,
 /// calibration, checkpoint), before anything is read or computed.
 fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
-    let mut inputs: Vec<(String, PathBuf)> = Vec::new();
-    for s in (0..ds.len()).filter_map(|i| ds.files(i).cloned()) {
-        inputs.push(("left image".into(), s.left));
-        inputs.push(("right image".into(), s.right));
-        inputs.extend(s.disparity.map(|p| ("ground truth".to_string(), p)));
-        inputs.extend(s.calibration.map(|p| ("calibration".to_string(), p)));
-    }
-    inputs.extend(a.model.checkpoint.clone().map(|p| ("--checkpoint".to_string(), p)));
+    let inputs = crate::outputs::inputs_of(ds, a.model.checkpoint.as_deref());
     crate::outputs::check_distinct(&inputs, &output_files(a, t, ds))
 }
 

@@ -49,6 +49,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         anyhow::bail!("{}: no pairs to evaluate", ds.name());
     }
     let n = a.max_images.map_or(ds.len(), |m| m.min(ds.len()));
+    let csv: Vec<(String, std::path::PathBuf)> = a.csv.iter().map(|p| ("--csv".to_string(), p.clone())).collect();
+    crate::outputs::check_distinct(&crate::outputs::inputs_of(ds.as_ref(), model_args.checkpoint.as_deref()), &csv)?;
     let predictor = model::predictor(&model_args)?;
     let (mut all, mut lines) = (Vec::new(), vec![CSV_HEADER.to_string()]);
     for i in 0..n {

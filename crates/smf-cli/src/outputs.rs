@@ -3,6 +3,7 @@
 //! the same file.
 
 use anyhow::{bail, Result};
+use smf_data::Dataset;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -33,4 +34,18 @@ pub fn check_distinct(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)
         }
     }
     Ok(())
+}
+
+/// The files a run over `ds` reads (each pair's views, ground truth and calibration) and its
+/// `--checkpoint`, each named for messages.
+pub fn inputs_of(ds: &dyn Dataset, checkpoint: Option<&Path>) -> Vec<(String, PathBuf)> {
+    let mut inputs: Vec<(String, PathBuf)> = Vec::new();
+    for s in (0..ds.len()).filter_map(|i| ds.files(i).cloned()) {
+        inputs.push(("left image".into(), s.left));
+        inputs.push(("right image".into(), s.right));
+        inputs.extend(s.disparity.map(|p| ("ground truth".to_string(), p)));
+        inputs.extend(s.calibration.map(|p| ("calibration".to_string(), p)));
+    }
+    inputs.extend(checkpoint.map(|p| ("--checkpoint".to_string(), p.to_path_buf())));
+    inputs
 }

@@ -329,6 +329,20 @@ fn convert_refuses_to_write_over_its_input() {
     }
 }
 
+/// `smf eval` follows the same rule: its --csv and --save files are never one of its inputs.
+#[test]
+fn eval_refuses_to_write_over_its_inputs() {
+    let d = case_dir("eval_self");
+    std::fs::create_dir_all(d.join("scene")).unwrap();
+    for (src, dst) in [("left.png", "im0.png"), ("right.png", "im1.png"), ("gt.pfm", "disp0GT.pfm"), ("calib.txt", "calib.txt")] {
+        std::fs::copy(d.join(src), d.join("scene").join(dst)).unwrap();
+    }
+    let eval = "$SMF eval --dataset middlebury --root scene --device cpu";
+    hostile("eval --csv = im0.png", &d, &format!("{eval} --csv scene/im0.png"), &["--csv", "im0.png", "would overwrite an input, the left image"]);
+    hostile("eval --csv = calib.txt", &d, &format!("{eval} --save preds --csv scene/calib.txt"), &["--csv", "calib.txt", "the calibration"]);
+    hostile("eval --label-free --csv = im1.png", &d, &format!("{eval} --label-free --csv scene/im1.png"), &["--csv", "im1.png", "the right image"]);
+}
+
 /// An image-named entry of an input folder that is not a file is an error naming it: a dangling
 /// symlink never drops its pair silently ("2 pair(s) done").
 #[test]
