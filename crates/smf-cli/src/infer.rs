@@ -12,7 +12,7 @@ use smf_data::metrics::{evaluate_map, EvalOptions};
 use smf_data::viz::{colorize, error_image};
 use smf_data::dataset::SampleFiles;
 use smf_data::{Dataset, DisparityMap, StereoSample};
-use smf_stereo::Predictor;
+use smf_stereo::{MapRequest, Predictor};
 use std::path::{Path, PathBuf};
 
 /// Disparity file formats (`--format`, and by extension for single files).
@@ -98,7 +98,8 @@ pub struct InferArgs {
     /// (with --confidence-lr, `1 / (1 + σ + e)`, e the left-right disagreement in px).
     #[arg(long)]
     pub confidence: Option<PathBuf>,
-    /// Add the left-right check to the confidence (one more network pass on the flipped pair).
+    /// Add the left-right check to the confidence (a second network pass, on the flipped pair:
+    /// the one --right-disparity also uses, so the two together still run two passes).
     #[arg(long)]
     pub confidence_lr: bool,
     /// Drop pixels whose confidence is below this (0..1) from the disparity outputs (written as
@@ -287,17 +288,9 @@ fn check_sample(a: &InferArgs, t: &Targets, s: &StereoSample) -> Result<()> {
 
 /// The pair's left disparity, right disparity (when asked for) and confidence (when asked for).
 fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
-    let (w, h) = (s.left.width, s.left.height);
-    if t.confidence.is_none() && a.min_confidence.is_none() {
-        let (d, r) = model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, t.right.is_some()))?;
-        return Ok((d, r, None));
-    }
-    let (d, c) = model::guard(&s.name, w, h, || model::predict_with_confidence(p, &s.left, &s.right, a.confidence_lr))?;
-    let r = match t.right {
-        Some(_) => model::guard(&s.name, w, h, || model::predict(p, &s.left, &s.right, true))?.1,
-        None => None,
-    };
-    Ok((d, r, Some(c)))
+    let confidence = t.confidence.is_some() || a.min_confidence.is_some();
+    let want = MapRequest { right: t.right.is_some(), confidence, left_right: a.confidence_lr };
+    model::guard(&s.name, s.left.width, s.left.height, || model::predict_maps(p, &s.left, &s.right, want))
 }
 
 /// One predicted pair on its way to the writer thread.

@@ -6,7 +6,7 @@
 use anyhow::{bail, Context, Result};
 use smf_core::checkpoint::Checkpoint;
 use smf_data::{DisparityMap, Image};
-use smf_stereo::{Predictor, SmFormer, StereoConfig, TrainedNetwork};
+use smf_stereo::{MapRequest, Predictor, SmFormer, StereoConfig, TrainedNetwork};
 use smf_vfm::config::Precision;
 use std::path::PathBuf;
 use tch::nn::VarStore;
@@ -366,20 +366,15 @@ fn to_map(t: &Tensor, width: usize, height: usize) -> smf_core::Result<Disparity
 
 /// Left-view disparity of a pair, and the right-view one when `right_view` is set.
 pub fn predict(p: &Predictor, left: &Image, right: &Image, right_view: bool) -> smf_core::Result<(DisparityMap, Option<DisparityMap>)> {
-    let (l, r) = (left.rgb_tensor("left image")?, right.rgb_tensor("right image")?);
-    let (w, h) = (left.width, left.height);
-    if right_view {
-        let (dl, dr) = p.predict_both(&l, &r)?;
-        Ok((to_map(&dl, w, h)?, Some(to_map(&dr, w, h)?)))
-    } else {
-        Ok((to_map(&p.predict(&l, &r)?, w, h)?, None))
-    }
+    let (d, r, _) = predict_maps(p, left, right, MapRequest { right: right_view, ..MapRequest::default() })?;
+    Ok((d, r))
 }
 
-/// The left-view disparity of a pair and its confidence in (0, 1]
-/// ([`Predictor::predict_with_confidence`]).
-pub fn predict_with_confidence(p: &Predictor, left: &Image, right: &Image, left_right: bool) -> smf_core::Result<(DisparityMap, DisparityMap)> {
+/// The left-view disparity of a pair and the right-view disparity and confidence `want` asks
+/// for, from one [`Predictor::predict_maps`] call (at most two passes).
+pub fn predict_maps(p: &Predictor, left: &Image, right: &Image, want: MapRequest) -> smf_core::Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
     let (l, r) = (left.rgb_tensor("left image")?, right.rgb_tensor("right image")?);
-    let (d, c) = p.predict_with_confidence(&l, &r, left_right)?;
-    Ok((to_map(&d, left.width, left.height)?, to_map(&c, left.width, left.height)?))
+    let maps = p.predict_maps(&l, &r, want)?;
+    let map = |t: &Tensor| to_map(t, left.width, left.height);
+    Ok((map(&maps.left)?, maps.right.as_ref().map(map).transpose()?, maps.confidence.as_ref().map(map).transpose()?))
 }

@@ -51,7 +51,7 @@ pub use features::{FeatureNet, FeaturePyramid};
 pub use head::CostHead;
 pub use model::SmFormer;
 pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};
-pub use predictor::{rgb_tensor, Predictor, RgbElement};
+pub use predictor::{rgb_tensor, MapRequest, Maps, Predictor, RgbElement};
 pub use smf_core::{device, Backbone, Checkpoint, Error, LoadReport, RenameRules, Result};
 pub use tch::{Device, Tensor};
 pub use trained::TrainedNetwork;

@@ -104,6 +104,37 @@ pub fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
     Ok(Vec::try_from(t.f_to_kind(Kind::Float)?.f_flatten(0, -1)?.to_device(Device::Cpu))?)
 }
 
+/// The confidence of the left-view disparity `dl` from its uncertainty `sigma` and, given the
+/// right-view disparity `dr`, the left-right disagreement (1 px where the match leaves the view).
+fn confidence_of(dl: &Tensor, sigma: &Tensor, dr: Option<&Tensor>) -> Result<Tensor> {
+    let Some(dr) = dr else { return Ok(crate::output::confidence(sigma, None)) };
+    let (e, in_view) = left_right_error(dl, dr)?;
+    let disagreement = (e * &in_view + (in_view.ones_like() - &in_view)).squeeze_dim(1);
+    Ok(crate::output::confidence(sigma, Some(&disagreement)))
+}
+
+/// The maps [`Predictor::predict_maps`] returns besides the left-view disparity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MapRequest {
+    /// The right-view disparity (by the flip trick: a second pass).
+    pub right: bool,
+    /// The confidence in (0, 1] ([`Predictor::predict_with_confidence`]).
+    pub confidence: bool,
+    /// With `confidence`: also from the left-right disagreement (the second pass).
+    pub left_right: bool,
+}
+
+/// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
+#[derive(Debug)]
+pub struct Maps {
+    /// Left-view disparity (px).
+    pub left: Tensor,
+    /// Right-view disparity (px), when asked for.
+    pub right: Option<Tensor>,
+    /// Confidence of the left-view disparity, when asked for.
+    pub confidence: Option<Tensor>,
+}
+
 impl Predictor {
     /// Build the network of `cfg` on `device` (random weights; see [`Predictor::load_checkpoint`];
     /// a `backbone.checkpoint` in the config is loaded).
@@ -301,9 +332,7 @@ impl Predictor {
     /// Left- and right-view disparities; the right one by running the network on the flipped, swapped pair.
     pub fn predict_both(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         let (l, r) = as_pair(left, right)?;
-        let dl = self.run(&l, &r)?;
-        let dr = right_view(|a, b| self.run(a, b), &l, &r)?;
-        Ok((dl, dr))
+        Ok((self.run(&l, &r)?, self.right_pass(&l, &r)?))
     }
 
     /// Left-view disparity and its confidence in (0, 1] (`[B, H, W]` each,
@@ -313,15 +342,26 @@ impl Predictor {
     pub fn predict_with_confidence(&self, left: &Tensor, right: &Tensor, left_right: bool) -> Result<(Tensor, Tensor)> {
         let (l, r) = as_pair(left, right)?;
         let (dl, sigma) = self.run_full(&l, &r)?;
-        let disagreement = if left_right {
-            let dr = right_view(|a, b| self.run(a, b), &l, &r)?;
-            let (e, in_view) = left_right_error(&dl, &dr)?;
-            let e = e * &in_view + (in_view.ones_like() - &in_view);
-            Some(e.squeeze_dim(1))
-        } else {
-            None
-        };
-        Ok((dl.shallow_clone(), crate::output::confidence(&sigma, disagreement.as_ref())))
+        let dr = if left_right { Some(self.right_pass(&l, &r)?) } else { None };
+        let confidence = confidence_of(&dl, &sigma, dr.as_ref())?;
+        Ok((dl, confidence))
+    }
+
+    /// Every map `want` asks for from at most two passes: the pair (the left-view disparity and
+    /// its uncertainty) and, when the right view or the left-right confidence is asked for, the
+    /// flipped pair (the right view, [`right_view`]).
+    pub fn predict_maps(&self, left: &Tensor, right: &Tensor, want: MapRequest) -> Result<Maps> {
+        let (l, r) = as_pair(left, right)?;
+        let (dl, sigma) = self.run_full(&l, &r)?;
+        let lr = want.confidence && want.left_right;
+        let dr = if want.right || lr { Some(self.right_pass(&l, &r)?) } else { None };
+        let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
+        Ok(Maps { left: dl, right: dr.filter(|_| want.right), confidence })
+    }
+
+    /// The right-view disparity of a checked pair, by the flip trick.
+    fn right_pass(&self, l: &Tensor, r: &Tensor) -> Result<Tensor> {
+        right_view(|a, b| self.run(a, b), l, r)
     }
 
     fn run(&self, left: &Tensor, right: &Tensor) -> Result<Tensor> {
