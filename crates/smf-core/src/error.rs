@@ -37,8 +37,8 @@ pub enum Error {
     CheckpointMismatch {
         /// The checkpoint file.
         path: PathBuf,
-        /// The full report (see [`crate::checkpoint::LoadReport`]).
-        report: crate::checkpoint::LoadReport,
+        /// The full report (see [`crate::checkpoint::report::LoadReport`]).
+        report: crate::checkpoint::report::LoadReport,
     },
     /// A tensor had the wrong shape.
     #[error("{what}: expected shape {expected}, got {got:?}")]
