@@ -155,19 +155,12 @@ fn departure(got: &[f32], want: &DisparityMap) -> Departure {
     Departure { px: worst.1, x: worst.0 % want.width, y: worst.0 / want.width }
 }
 
-/// Refuse an export whose departure from `smf infer` is above the bound.
-fn within_bound(kind: &str, d: Departure, pair: &CheckPair, out: &Path) -> Result<()> {
+/// Refuse an export whose departure (`label`: what was compared) is above the bound.
+fn within_bound(label: &str, d: Departure, pair: &CheckPair, out: &Path) -> Result<()> {
     if !(d.px <= BOUND_PX) {
-        bail!(
-            "{kind} differs from `smf infer` by {:.4} px (at x={}, y={}) on {}, more than the {BOUND_PX} px bound: {} not written",
-            d.px,
-            d.x,
-            d.y,
-            pair.what,
-            out.display()
-        );
+        bail!("{label} differs by {:.4} px (at x={}, y={}) on {}, more than the {BOUND_PX} px bound: {} not written", d.px, d.x, d.y, pair.what, out.display());
     }
-    eprintln!("{kind} vs smf infer on {}: max_abs_err={:.3e} px (bound {BOUND_PX} px)", pair.what, d.px);
+    eprintln!("{label}: max_abs_err={:.3e} px on {} (bound {BOUND_PX} px)", d.px, pair.what);
     Ok(())
 }
 
@@ -211,11 +204,9 @@ fn onnx_within_bound(r: &OnnxReport, pair: &CheckPair, out: &Path) -> Result<()>
             out.display()
         );
     }
-    within_bound("the ONNX export (with libtorch on the integer hypotheses it picked)", r.same_hypotheses, pair, out)?;
-    eprintln!(
-        "ONNX vs smf infer on {}: max_abs_err={:.3e} px at x={}, y={} ({} cascade hypotheses truncate to the neighbouring integer, as onnxruntime's float rounding differs from libtorch's there)",
-        pair.what, r.vs_infer.px, r.vs_infer.x, r.vs_infer.y, r.differ
-    );
+    within_bound("the ONNX export against libtorch on the integer hypotheses it picked", r.same_hypotheses, pair, out)?;
+    let why = if r.differ.starts_with("0/") { "no cascade hypothesis changed".to_string() } else { format!("{} cascade hypotheses truncate to the neighbouring integer, where onnxruntime's float rounding differs from libtorch's", r.differ) };
+    eprintln!("the ONNX export against `smf infer`: max_abs_err={:.3e} px at x={}, y={} ({why})", r.vs_infer.px, r.vs_infer.x, r.vs_infer.y);
     Ok(())
 }
 
@@ -257,7 +248,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
     let traced = tmp.path().join("traced.pt");
     module.save(&traced).with_context(|| format!("writing {}", traced.display()))?;
     let got = model::guard("the check pair (TorchScript)", w as usize, h as usize, || run_torchscript(&traced, &pair, p.device()))?;
-    within_bound("the TorchScript export", departure(&got, &reference), &pair, &a.out)?;
+    within_bound("the TorchScript export against `smf infer`", departure(&got, &reference), &pair, &a.out)?;
     let file = match a.format {
         ExportFormat::Torchscript => traced,
         ExportFormat::Onnx => {
@@ -297,8 +288,8 @@ mod tests {
         let d = departure(&[f32::NAN, 2.0, 3.0, 4.0, 5.0, 6.0], &want);
         assert!(d.px.is_nan());
         let pair = CheckPair { left: Image::filled(3, 2, 3, 0.0), right: Image::filled(3, 2, 3, 0.0), what: "p".into() };
-        let err = within_bound("the ONNX export", Departure { px: 0.07, x: 1, y: 2 }, &pair, Path::new("m.onnx")).unwrap_err().to_string();
+        let err = within_bound("the ONNX export against `smf infer`", Departure { px: 0.07, x: 1, y: 2 }, &pair, Path::new("m.onnx")).unwrap_err().to_string();
         assert!(err.contains("0.0700 px") && err.contains("0.05 px bound") && err.contains("m.onnx not written"), "{err}");
-        assert!(within_bound("the ONNX export", d, &pair, Path::new("m.onnx")).is_err());
+        assert!(within_bound("the ONNX export against `smf infer`", d, &pair, Path::new("m.onnx")).is_err());
     }
 }

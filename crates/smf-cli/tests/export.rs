@@ -43,7 +43,7 @@ fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
     ok(&[&["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&reference)][..], &net].concat());
     let size = ["--height", "128", "--width", "256"];
     let (_, stderr) = ok(&[&["export", "--format", "torchscript", "--out", s(&ts)][..], &size, &net].concat());
-    assert!(stderr.contains("TorchScript export vs smf infer on a 256x128 synthetic scene photo-textured") && stderr.contains("batch 1"), "{stderr}");
+    assert!(stderr.contains("TorchScript export against `smf infer`: max_abs_err=") && stderr.contains("on a 256x128 synthetic scene photo-textured") && stderr.contains("batch 1"), "{stderr}");
     let m = check(&ts, &p, &reference);
     assert_eq!(m["runtime"], "torchscript");
     assert!(num(&m, "max_rel_err") <= 1e-5, "{m:?}");
@@ -76,7 +76,7 @@ fn an_export_that_departs_from_smf_infer_is_refused_and_bad_arguments_are_clear_
     let ts = p.dir.join("m.pt");
     // `smf infer --max-disp 32` clamps the prediction; the traced graph does not, so on this crop
     // (disparities beyond 32 px) the export departs from it
-    fails(&[&["export", "--format", "torchscript", "--max-disp", "32", "--out", s(&ts)][..], &size, &pair, &net].concat(), &["TorchScript export differs from `smf infer` by", "more than the 0.05 px bound", "m.pt not written"]);
+    fails(&[&["export", "--format", "torchscript", "--max-disp", "32", "--out", s(&ts)][..], &size, &pair, &net].concat(), &["TorchScript export against `smf infer` differs by", "more than the 0.05 px bound", "m.pt not written"]);
     assert!(!ts.exists());
     no_leftovers(&p.dir);
 
