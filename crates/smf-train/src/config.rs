@@ -544,6 +544,25 @@ mod tests {
     }
 
     #[test]
+    fn a_bf16_stage_needs_native_bf16_on_the_cpu_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bf16.toml");
+        std::fs::write(&p, "[finetune]\nprecision = \"fp16\"\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("fp16") && err.contains("bf16.toml"), "{err}");
+        std::fs::write(&p, "[finetune]\nprecision = \"bf16\"\n").unwrap();
+        let cfg = TrainConfig::load(Some(&p)).unwrap();
+        assert!(cfg.pretrain.as_ref().is_none_or(|s| s.precision == Precision::Fp32), "fp32 is the default");
+        assert!(cfg.to_toml().unwrap().contains("precision = \"bf16\""));
+        let cpu = |flags: &[&str]| smf_core::cpu::CpuInfo { model: Some("CPU X".into()), flags: Some(flags.iter().map(|f| f.to_string()).collect()) };
+        let err = cfg.check_precision(tch::Device::Cpu, &cpu(&["avx2"])).unwrap_err().to_string();
+        assert!(err.contains("[finetune] precision = \"bf16\"") && err.contains("CPU X"), "{err}");
+        assert!(smf_core::cpu::bf16_flags().iter().all(|f| err.contains(f)), "{err}");
+        assert!(cfg.check_precision(tch::Device::Cpu, &cpu(smf_core::cpu::bf16_flags())).is_ok());
+        assert!(cfg.check_precision(tch::Device::Cuda(0), &cpu(&["avx2"])).is_ok(), "CUDA is not the CPU's business");
+    }
+
+    #[test]
     fn threads_are_capped_at_the_core_count() {
         assert_eq!(capped_threads(0, 2), (0, None));
         assert_eq!(capped_threads(2, 2), (2, None));
