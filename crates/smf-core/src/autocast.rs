@@ -226,7 +226,7 @@ mod tests {
         let off = autocast(cpu, Kind::BFloat16, || with_islands_off(&[Island::Regression], || island(&half)));
         assert_eq!(off, (false, true, Kind::BFloat16), "a switched-off island stays in autocast");
         let other = autocast(cpu, Kind::BFloat16, || with_islands_off(&[Island::Volumes], || island(&half)));
-        assert_eq!(other.0, true, "only the named islands are off");
+        assert!(other.0, "only the named islands are off");
         assert!(!is_enabled(cpu));
     }
 }
