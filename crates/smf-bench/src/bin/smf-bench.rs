@@ -101,7 +101,8 @@ fn main() -> ExitCode {
         return ExitCode::FAILURE;
     }
     let bf16 = wants_bf16(device.is_cuda(), &args.only);
-    let mut cases = select(if args.smoke { smoke_cli_cases() } else { default_cases(device.is_cuda(), bf16) }, &args.only);
+    let listed = if args.smoke { smoke_cli_cases().into_iter().filter(|c| bf16 || c.fp32_twin().is_none()).collect() } else { default_cases(device.is_cuda(), bf16) };
+    let mut cases = select(listed, &args.only);
     if args.profile {
         cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. }));
     }
@@ -118,7 +119,7 @@ fn main() -> ExitCode {
     println!("# smf-bench device={} threads={} n={} warmup={} tf32={} bf16={}", opts.device_name(), opts.threads, opts.n, opts.warmup, opts.tf32, opts.bf16);
     println!("# machine {} loadavg=\"{}\"", machine(), loadavg());
     warn_if_loaded();
-    if !bf16 && !args.smoke {
+    if !bf16 {
         println!("# bf16 cases left out ({}; --only bf16 runs them, emulated)", smf_core::cpu::CpuInfo::current().bf16_report());
     }
     if !args.profile {
