@@ -240,36 +240,36 @@ fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
     crate::outputs::check_distinct(&inputs, &output_files(a, t, ds))
 }
 
-/// Visualisations, metrics against GT, right view and depth of one predicted sample.
-fn write_extras(a: &InferArgs, t: &Targets, s: &StereoSample, disp: &DisparityMap, right: Option<&DisparityMap>) -> Result<()> {
+/// The colour view of `disp` at `path` (scaled to the ground truth's largest disparity when the
+/// pair has one) and, with ground truth, the error image beside it.
+fn write_views(path: &Path, s: &StereoSample, disp: &DisparityMap) -> Result<()> {
     let gt = s.disparity.as_ref();
-    if let Some(v) = &t.viz {
-        let path = v.path(&s.name);
-        let max = gt.and_then(|g| g.data.iter().zip(&g.valid).filter(|(_, ok)| **ok).map(|(d, _)| *d).reduce(f32::max));
-        write_png8(&path, &colorize(disp, max)).with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("wrote {}", path.display());
-        if let Some(g) = gt {
-            let err = error_path(&path);
-            write_png8(&err, &error_image(&disp.data, g)).with_context(|| format!("writing {}", err.display()))?;
-            eprintln!("wrote {}", err.display());
-        }
-    }
+    let max = gt.and_then(|g| g.data.iter().zip(&g.valid).filter(|(_, ok)| **ok).map(|(d, _)| *d).reduce(f32::max));
+    write_png8(path, &colorize(disp, max)).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("wrote {}", path.display());
     if let Some(g) = gt {
-        let m = evaluate_map(&disp.data, g, None, &EvalOptions::default())?;
-        println!("{}: epe={:.4} bad2={:.3} d1={:.3} ({} px with GT)", s.name, m.epe(), m.bad2(), m.d1(), m.pixels);
+        let err = error_path(path);
+        write_png8(&err, &error_image(&disp.data, g)).with_context(|| format!("writing {}", err.display()))?;
+        eprintln!("wrote {}", err.display());
     }
-    if let (Some(t), Some(r)) = (&t.right, right) {
-        write(&t.path(&s.name), r)?;
-    }
-    if let Some(d) = &t.depth {
-        let g = geometry(a, s)?;
-        let depth = depth_map(disp, &g);
-        let path = d.path(&s.name);
-        write(&path, &depth)?;
-        let ply = path.with_extension("ply");
-        write_ply(&ply, &depth, &s.left, &g)?;
-        eprintln!("wrote {}", ply.display());
-    }
+    Ok(())
+}
+
+/// The pair's EPE, bad-2 and D1 against its ground truth, on stdout.
+fn print_metrics(name: &str, disp: &DisparityMap, gt: &DisparityMap) -> Result<()> {
+    let m = evaluate_map(&disp.data, gt, None, &EvalOptions::default())?;
+    println!("{name}: epe={:.4} bad2={:.3} d1={:.3} ({} px with GT)", m.epe(), m.bad2(), m.d1(), m.pixels);
+    Ok(())
+}
+
+/// Depth from `disp` through the pair's geometry at `path`, and its point cloud beside it (`.ply`).
+fn write_depth(a: &InferArgs, path: &Path, s: &StereoSample, disp: &DisparityMap) -> Result<()> {
+    let g = geometry(a, s)?;
+    let depth = depth_map(disp, &g);
+    write(path, &depth)?;
+    let ply = path.with_extension("ply");
+    write_ply(&ply, &depth, &s.left, &g)?;
+    eprintln!("wrote {}", ply.display());
     Ok(())
 }
 
@@ -308,7 +308,7 @@ fn prepare(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Resul
     model::check_input(p, &a.model, &s.name, &s.left)
 }
 
-/// Every output of one predicted pair.
+/// Every output of one predicted pair, one writer per kind.
 fn write_outputs(a: &InferArgs, t: &Targets, mut r: Predicted) -> Result<()> {
     if let Some(conf) = &r.conf {
         if let Some(c) = &t.confidence {
@@ -319,10 +319,23 @@ fn write_outputs(a: &InferArgs, t: &Targets, mut r: Predicted) -> Result<()> {
             eprintln!("{}: --min-confidence {min}: {dropped} of {} pixels dropped", r.sample.name, r.disp.data.len());
         }
     }
+    let (s, name) = (&r.sample, r.sample.name.as_str());
     if let Some(out) = &t.disparity {
-        write(&out.path(&r.sample.name), &r.disp)?;
+        write(&out.path(name), &r.disp)?;
     }
-    write_extras(a, t, &r.sample, &r.disp, r.right.as_ref())
+    if let Some(v) = &t.viz {
+        write_views(&v.path(name), s, &r.disp)?;
+    }
+    if let Some(g) = &s.disparity {
+        print_metrics(name, &r.disp, g)?;
+    }
+    if let (Some(out), Some(right)) = (&t.right, &r.right) {
+        write(&out.path(name), right)?;
+    }
+    if let Some(d) = &t.depth {
+        write_depth(a, &d.path(name), s, &r.disp)?;
+    }
+    Ok(())
 }
 
 /// Throughput of a run: pairs, wall time and each pair's network time.
