@@ -96,21 +96,21 @@ impl Trainer {
     /// Build the networks and the run folder. `stop` is set by a Ctrl-C handler (or anything else)
     /// to end the run after the current step, with a checkpoint.
     pub fn new(cfg: TrainConfig, opts: RunOptions, stop: Arc<AtomicBool>) -> Result<Self> {
-        // data-parallel when started with torchrun-style variables (`smf train --nproc N`)
-        let dist = smf_dist::Dist::init_from_env_with(cfg.dist.clone().with_env_overrides()?)?;
         Self::new_for_cpu(cfg, opts, stop, smf_core::cpu::CpuInfo::current())
     }
 
     /// [`Trainer::new`], judging `[<stage>] precision = "bf16"` on the CPU by `cpu` instead of this
     /// machine's CPU: tests run bf16 steps on CPUs that only emulate it (slowly, but correctly).
     pub fn new_for_cpu(cfg: TrainConfig, opts: RunOptions, stop: Arc<AtomicBool>, cpu: &smf_core::cpu::CpuInfo) -> Result<Self> {
+        // data-parallel when started with torchrun-style variables (`smf train --nproc N`)
+        let dist = smf_dist::Dist::init_from_env_with(cfg.dist.clone().with_env_overrides()?)?;
         let device = match (&dist, cfg.device.resolve()?) {
             (Some(d), Device::Cuda(_)) => Device::Cuda(d.local_rank()),
             (_, dev) => dev,
         };
+        cfg.check_precision(device, cpu)?;
         let cores = std::thread::available_parallelism().map_or(1, usize::from);
         let (threads, warning) = crate::config::capped_threads(cfg.threads, cores);
-        cfg.check_precision(device, cpu)?;
         if let Some(w) = warning {
             eprintln!("{w}");
         }
