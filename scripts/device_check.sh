@@ -45,7 +45,7 @@ usage: bash device_check.sh [--device cuda|cpu] [--size full|tiny] [--python PY]
   --work        large files: bench weights, predictions, checkpoints (default: /tmp/smf-device-check-work)
   --budget      seconds for the whole check; steps that would not fit are skipped (default 480 cuda, 300 cpu)
   --steps       run only these steps (names above; comma-separated)
-  --checkpoint  weights for the infer steps (default: random weights from --seed 0)
+  --checkpoint  weights for the infer steps (default: random weights, --random-weights --seed 0)
 EOF
 }
 
@@ -106,7 +106,7 @@ else
   BENCH_BF16=(--smoke --only sam_vit,smformer --n 1 --warmup 0)
 fi
 if [ $CUDA = 1 ]; then DIST_BACKEND=nccl; DIST_DEVICE=cuda; else DIST_BACKEND=gloo; DIST_DEVICE=cpu; fi
-WEIGHTS=(--seed 0)
+WEIGHTS=(--random-weights --seed 0)
 [ -n "$CHECKPOINT" ] && WEIGHTS=(--checkpoint "$CHECKPOINT")
 MOTO=data/motorcycle
 [ "$SIZE" = tiny ] && MOTO="$WORK/motorcycle_128x256" # a crop (step inputs), so the CPU dry run stays short
@@ -206,7 +206,10 @@ step bench_bf16 90 "${BF16_EXPECT[@]}" -- "$BIN/smf-bench" --device "$DEVICE" --
 rm -f "$WORK"/disp_*.pfm # never compare the maps of an earlier run
 step infer_fp32 90 -- "${INFER[@]}" --out "$WORK/disp_fp32.pfm"
 step infer_bf16 90 "${BF16_EXPECT[@]}" -- "${INFER[@]}" --bf16 --out "$WORK/disp_bf16.pfm"
-step infer_amp_bf16 90 "${BF16_EXPECT[@]}" -- "${INFER[@]}" --precision bf16 --out "$WORK/disp_amp_bf16.pfm"
+# --precision bf16 runs on CUDA and on a CPU with native bf16; elsewhere it is refused naming the instructions
+AMP_EXPECT=()
+[ $CUDA = 0 ] && ! grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo && AMP_EXPECT=(--expect-error "native bfloat16")
+step infer_amp_bf16 90 "${AMP_EXPECT[@]}" -- "${INFER[@]}" --precision bf16 --out "$WORK/disp_amp_bf16.pfm"
 step infer_fp32_again 90 -- "${INFER[@]}" --out "$WORK/disp_fp32_again.pfm"
 DIFF=("$PY" scripts/device_check.py disp-diff "$WORK/disp_fp32.pfm")
 [ $CUDA = 1 ] && step disp_diff_bf16 30 -- "${DIFF[@]}" "$WORK/disp_bf16.pfm" --gt "$MOTO/disp0GT.pfm"

@@ -95,6 +95,9 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
     let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
     assert!(ok, "the dry run failed:\n{summary}");
 
+    // `--precision bf16` runs on a CPU with native bf16 and is refused, naming the instructions, elsewhere
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let native_bf16 = cpuinfo.split_whitespace().any(|f| f == "avx512_bf16" || f == "amx_bf16");
     let expected = [
         ("env", "ok"),
         ("doctor", "ok"),
@@ -104,7 +107,7 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
         ("inputs", "ok"),
         ("infer_fp32", "ok"),
         ("infer_bf16", "expected-error"),
-        ("infer_amp_bf16", "expected-error"),
+        ("infer_amp_bf16", if native_bf16 { "ok" } else { "expected-error" }),
         ("infer_fp32_again", "ok"),
         ("disp_diff_fp32", "ok"),
         ("train_step", "ok"),
@@ -124,7 +127,8 @@ fn the_pack_runs_its_whole_check_on_the_cpu_away_from_the_checkout() {
         assert!(log.contains(case), "no `{case}` line:\n{log}");
     }
     assert!(!log.contains("error=\""), "a bench case failed:\n{log}");
-    assert!(log.contains("apply to CUDA only") && log.contains("--bf16 applies to CUDA only") && log.contains("--precision bf16 applies to CUDA only"), "{log}");
+    assert!(log.contains("apply to CUDA only") && log.contains("--bf16 applies to CUDA only"), "{log}");
+    assert!(native_bf16 || log.contains("--precision bf16: bf16 on the CPU needs native bfloat16"), "{log}");
     assert!(log.contains("train_step steps=2 ") && log.contains("finite=True"), "{log}");
     assert!(log.contains("verify ok: gloo on Cpu via Cpu, rank 1 of 2"), "{log}");
     // seeded random weights: the second fp32 run is the first one exactly

@@ -20,8 +20,12 @@ pub struct ModelArgs {
     #[arg(long)]
     pub config: Option<String>,
     /// Weights: a training checkpoint, a safetensors of the network, or an official CFNet .pth/.tar.
-    #[arg(long)]
+    /// Default: the shipped pre-trained weights (weights/dinov2_vit_s_synthetic.safetensors).
+    #[arg(long, conflicts_with = "random_weights")]
     pub checkpoint: Option<PathBuf>,
+    /// Run an untrained network (random weights; see --seed) instead of the shipped weights.
+    #[arg(long)]
+    pub random_weights: bool,
     /// Largest disparity (px): every prediction is clamped to it. Up to the network's own search
     /// range (its config's `maxdisp`) the network runs unchanged; beyond it the range grows (to a
     /// multiple of 32), or the pair is downscaled (see --scale). Default: the config's range.
@@ -59,9 +63,9 @@ pub struct ModelArgs {
     /// (libtorch's default would let cuDNN convolutions use TF32).
     #[arg(long)]
     pub tf32: bool,
-    /// Seed libtorch's generators before the network is built, so that random weights (no
-    /// --checkpoint) are the same from run to run and between --bf16 and fp32 runs.
-    #[arg(long)]
+    /// Seed libtorch's generators before the network is built, so that random weights
+    /// (--random-weights) are the same from run to run and between --bf16 and fp32 runs.
+    #[arg(long, requires = "random_weights")]
     pub seed: Option<i64>,
 }
 
@@ -188,9 +192,41 @@ fn network_config(name: &str, own: Option<i64>, range: Option<i64>) -> Result<St
     }
 }
 
-/// Build the predictor of `args` on its device and load its checkpoint, if any.
+/// The shipped pre-trained weights (weights/README.md): the network `smf infer`, `eval` and
+/// `export` run when no --checkpoint is given.
+pub fn shipped_weights() -> PathBuf {
+    smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors")
+}
+
+/// The checkpoint `args` asks for: --checkpoint, none for --random-weights, else the shipped
+/// weights (an error when they are missing, or when --config names another network).
+fn checkpoint_path(args: &ModelArgs) -> Result<Option<PathBuf>> {
+    if let Some(p) = &args.checkpoint {
+        return Ok(Some(p.clone()));
+    }
+    if args.random_weights {
+        return Ok(None);
+    }
+    let shipped = shipped_weights();
+    if !shipped.is_file() {
+        bail!("no --checkpoint, and the shipped weights {} are missing (they come with the repository): pass --checkpoint C, or --random-weights for an untrained network", shipped.display());
+    }
+    if let Some(c) = args.config.as_deref().filter(|c| *c != SHIPPED_NETWORK) {
+        config(c, None)?; // an unknown --config is named as such first
+        bail!("--config {c} without --checkpoint: the shipped weights are the {SHIPPED_NETWORK} network; pass --checkpoint C for a {c} network, or --random-weights for an untrained one");
+    }
+    eprintln!("no --checkpoint: the shipped pre-trained weights {}", shipped.display());
+    Ok(Some(shipped))
+}
+
+/// The network the shipped weights are (`smf_stereo` preset).
+const SHIPPED_NETWORK: &str = "dinov2_vit_s";
+
+/// Build the predictor of `args` on its device and load its checkpoint: --checkpoint, the shipped
+/// weights, or none for --random-weights.
 pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
-    let ck = args.checkpoint.as_deref().map(|p| Checkpoint::open(p).with_context(|| format!("--checkpoint {}", p.display()))).transpose()?;
+    let path = checkpoint_path(args)?;
+    let ck = path.as_deref().map(|p| Checkpoint::open(p).with_context(|| format!("--checkpoint {}", p.display()))).transpose()?;
     let trained = ck.as_ref().and_then(TrainedNetwork::of);
     let name = match (&args.config, &trained) {
         (Some(c), _) => c.clone(),
@@ -225,7 +261,7 @@ pub fn predictor(args: &ModelArgs) -> Result<Predictor> {
             })?;
             eprintln!("loaded {} tensors from {}{}", s.loaded, path.display(), dropped_note(&s.dropped));
         }
-        None => eprintln!("warning: no --checkpoint: the {:?} network has random weights", cfg.name),
+        None => eprintln!("--random-weights: the {:?} network is untrained", cfg.name),
     }
     Ok(predictor)
 }

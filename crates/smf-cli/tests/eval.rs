@@ -156,7 +156,7 @@ fn label_free_scores_rank_random_below_pretrained_like_epe() {
         let epe = evaluate_map(&read_disparity(&out).unwrap().data, &gt, None, &EvalOptions::default()).unwrap().epe();
         (summary, epe)
     };
-    let (random, random_epe) = run(&["--config", "dinov2_vit_s", "--device", "cpu"], "random");
+    let (random, random_epe) = run(&["--config", "dinov2_vit_s", "--random-weights", "--device", "cpu"], "random");
     let (trained, trained_epe) = run(&["--checkpoint", s(&shipped), "--device", "cpu"], "trained");
     assert_eq!(trained["pairs"], 1.0);
     assert!(trained_epe < random_epe, "EPE {trained_epe} vs {random_epe}");

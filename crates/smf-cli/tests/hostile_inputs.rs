@@ -76,8 +76,11 @@ fn hostile(name: &str, dir: &Path, script: &str, needles: &[&str]) {
     assert!(temps.is_empty(), "{name}: temp files left: {temps:?}");
 }
 
+/// `smf infer` on the scratch pair with `extra`; the untrained tiny network unless `extra` names
+/// a checkpoint.
 fn infer(extra: &str) -> String {
-    format!("$SMF infer --left left.png --right right.png --device cpu {extra}")
+    let net = if extra.contains("--checkpoint") { "" } else { "--random-weights " };
+    format!("$SMF infer --left left.png --right right.png --device cpu {net}{extra}")
 }
 
 fn write_map(path: &Path, w: usize, h: usize, f: impl Fn(usize) -> f32) {
@@ -128,14 +131,14 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
         write_png8(dir.join("p.png"), &img).unwrap();
         image::RgbImage::from_raw(w as u32, h as u32, img.data.iter().map(|v| (v * 255.0) as u8).collect()).unwrap().save(dir.join("p.jpg")).unwrap();
     }
-    hostile("p.png + p.jpg", &d, "$SMF infer --left L --right R --out preds --device cpu", &["p.png", "p.jpg", "both write outputs named \"p\""]);
+    hostile("p.png + p.jpg", &d, "$SMF infer --left L --right R --out preds --device cpu --random-weights", &["p.png", "p.jpg", "both write outputs named \"p\""]);
     for dir in ["L2", "R2"] {
         std::fs::create_dir_all(d.join(dir)).unwrap();
         write_png8(d.join(dir).join("p.png"), &img).unwrap();
     }
-    hostile("--out = the input folder", &d, "$SMF infer --left L2 --right R2 --out L2 --format png --device cpu", &["--out", "p.png", "the left image"]);
+    hostile("--out = the input folder", &d, "$SMF infer --left L2 --right R2 --out L2 --format png --device cpu --random-weights", &["--out", "p.png", "the left image"]);
     std::fs::create_dir_all(d.join("empty")).unwrap();
-    hostile("empty --left folder", &d, "$SMF infer --left empty --right R --out preds --device cpu", &["--left empty", "no .png"]);
+    hostile("empty --left folder", &d, "$SMF infer --left empty --right R --out preds --device cpu --random-weights", &["--left empty", "no .png"]);
     std::fs::create_dir_all(d.join("outdir")).unwrap();
     hostile("a folder as --out for one pair", &d, &infer("--out outdir"), &["--out outdir", "is a folder"]);
 
@@ -151,17 +154,17 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     let tiny = Image { width: 20, height: 20, channels: 3, data: vec![0.5; 20 * 20 * 3] };
     write_png8(d.join("l20.png"), &tiny).unwrap();
     write_png8(d.join("r20.png"), &tiny).unwrap();
-    hostile("20x20", &d, "$SMF infer --left l20.png --right r20.png --out o.pfm --device cpu", &["20x20", "at least 64x64"]);
+    hostile("20x20", &d, "$SMF infer --left l20.png --right r20.png --out o.pfm --device cpu --random-weights", &["20x20", "at least 64x64"]);
     hostile("--max-disp 1e11", &d, &infer("--out o.pfm --max-disp 100000000000"), &["--max-disp 100000000000"]);
     hostile("--max-disp > width", &d, &infer("--out o.pfm --max-disp 1024"), &["--max-disp 1024", &format!("{w} px width")]);
     let big = Image { width: 1000, height: 1000, channels: 3, data: vec![0.5; 1000 * 1000 * 3] };
     write_png8(d.join("l1000.png"), &big).unwrap();
     write_png8(d.join("r1000.png"), &big).unwrap();
-    let big_args = "$SMF infer --left l1000.png --right r1000.png --out o.pfm --device cpu";
+    let big_args = "$SMF infer --left l1000.png --right r1000.png --out o.pfm --device cpu --random-weights";
     // over budget even in the smallest strips (a larger budget runs it in strips: tests/infer.rs)
     hostile("over the memory budget", &d, &format!("{big_args} --max-memory 0.02"), &["l1000", "1000x1000", "GiB", "the --max-memory budget of 2.00e-2 GiB", "raise --max-memory"]);
     // the user who set --max-memory is not told to set it
-    let err = fails(&["infer", "--left", s(&d.join("l1000.png")), "--right", s(&d.join("r1000.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--max-memory", "0.0001"], &["--max-memory budget of 1.00e-4 GiB"]);
+    let err = fails(&["infer", "--left", s(&d.join("l1000.png")), "--right", s(&d.join("r1000.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--random-weights", "--max-memory", "0.0001"], &["--max-memory budget of 1.00e-4 GiB"]);
     assert!(!err.contains("set --max-memory"), "{err}");
     // an allocation that fails all the same (the estimate switched off) is an error naming the input
     hostile("allocation failure", &d, &format!("ulimit -v 3800000; {big_args} --max-memory 0"), &["l1000 (1000x1000)", "out of memory"]);
@@ -171,7 +174,7 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     image::RgbImage::from_raw(w as u32, h as u32, img.data.iter().map(|v| (v * 255.0) as u8).collect()).unwrap().save(d.join("full.jpg")).unwrap();
     let bytes = std::fs::read(d.join("full.jpg")).unwrap();
     std::fs::write(d.join("cut.jpg"), &bytes[..bytes.len() * 2 / 3]).unwrap();
-    hostile("truncated JPEG", &d, "$SMF infer --left cut.jpg --right full.jpg --out o.pfm --device cpu", &["cut.jpg", "truncated JPEG"]);
+    hostile("truncated JPEG", &d, "$SMF infer --left cut.jpg --right full.jpg --out o.pfm --device cpu --random-weights", &["cut.jpg", "truncated JPEG"]);
 
     // --- ground truth that cannot be scored against ---
     let d = case_dir("gt");
@@ -183,7 +186,7 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
     hostile("negative GT", &d, &infer("--out o.pfm --gt neg.pfm"), &["--gt neg.pfm", "negative"]);
     hostile("absurd GT", &d, &infer("--out o.pfm --gt huge.pfm"), &["--gt huge.pfm", "larger than the"]);
     hostile("GT of the wrong size", &d, &infer("--out o.pfm --gt small_gt.pfm"), &["small_gt.pfm", "ground truth is"]);
-    hostile("eval --max-images 0", &d, "$SMF eval --dataset middlebury --root . --max-images 0 --device cpu", &["--max-images 0"]);
+    hostile("eval --max-images 0", &d, "$SMF eval --dataset middlebury --root . --max-images 0 --device cpu --random-weights", &["--max-images 0"]);
 
     // --- calibration that gives no meaningful depth (refused before the network runs) ---
     let d = case_dir("calib");
@@ -207,7 +210,7 @@ fn hostile_inputs_fail_cleanly_and_touch_nothing() {
 fn a_long_output_name_gets_a_short_temp_name() {
     let d = case_dir("long_name");
     let name = format!("{}.pfm", "d".repeat(251));
-    ok(&["infer", "--left", s(&d.join("left.png")), "--right", s(&d.join("right.png")), "--out", s(&d.join(&name)), "--device", "cpu"]);
+    ok(&["infer", "--left", s(&d.join("left.png")), "--right", s(&d.join("right.png")), "--out", s(&d.join(&name)), "--device", "cpu", "--random-weights"]);
     assert!(read_disparity(d.join(&name)).is_ok());
 }
 
@@ -337,7 +340,7 @@ fn eval_refuses_to_write_over_its_inputs() {
     for (src, dst) in [("left.png", "im0.png"), ("right.png", "im1.png"), ("gt.pfm", "disp0GT.pfm"), ("calib.txt", "calib.txt")] {
         std::fs::copy(d.join(src), d.join("scene").join(dst)).unwrap();
     }
-    let eval = "$SMF eval --dataset middlebury --root scene --device cpu";
+    let eval = "$SMF eval --dataset middlebury --root scene --device cpu --random-weights";
     hostile("eval --csv = im0.png", &d, &format!("{eval} --csv scene/im0.png"), &["--csv", "im0.png", "would overwrite an input, the left image"]);
     hostile("eval --csv = calib.txt", &d, &format!("{eval} --save preds --csv scene/calib.txt"), &["--csv", "calib.txt", "the calibration"]);
     hostile("eval --label-free --csv = im1.png", &d, &format!("{eval} --label-free --csv scene/im1.png"), &["--csv", "im1.png", "the right image"]);
@@ -371,10 +374,10 @@ fn the_default_range_and_max_disp_follow_one_rule_on_a_narrow_pair() {
     for (src, dst) in [("left.png", "l64.png"), ("right.png", "r64.png")] {
         write_png8(d.join(dst), &read_image(d.join(src)).unwrap().crop(small).unwrap()).unwrap();
     }
-    let run = "$SMF infer --left l64.png --right r64.png --out o.pfm --device cpu";
+    let run = "$SMF infer --left l64.png --right r64.png --out o.pfm --device cpu --random-weights";
     hostile("default range", &d, run, &["l64", "64 px width is narrower than the 192 px default disparity range", "pass --max-disp 64 or less"]);
     hostile("--max-disp 192", &d, &format!("{run} --max-disp 192"), &["--max-disp 192", "64 px width", "use at most 64"]);
-    ok(&["infer", "--left", s(&d.join("l64.png")), "--right", s(&d.join("r64.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--max-disp", "64"]);
+    ok(&["infer", "--left", s(&d.join("l64.png")), "--right", s(&d.join("r64.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--max-disp", "64", "--random-weights"]);
     let out = read_disparity(d.join("o.pfm")).unwrap();
     let top = out.data.iter().zip(&out.valid).filter(|(_, v)| **v).map(|(x, _)| *x).fold(0.0f32, f32::max);
     assert!(top <= 64.0, "a disparity of {top} px in a 64 px wide pair");
@@ -387,7 +390,7 @@ fn calib_with_focal_and_baseline_is_refused_as_conflicting() {
     let out = scratch().join("hostile/conflict");
     std::fs::create_dir_all(&out).unwrap();
     let (o, z) = (out.join("o.pfm"), out.join("z.pfm"));
-    let args = ["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&o), "--depth", s(&z), "--calib", s(&p.calib), "--device", "cpu"];
+    let args = ["infer", "--left", s(&p.left), "--right", s(&p.right), "--out", s(&o), "--depth", s(&z), "--calib", s(&p.calib), "--device", "cpu", "--random-weights"];
     for extra in [&["--focal", "700", "--baseline", "1"][..], &["--focal", "700"], &["--baseline", "1"]] {
         let r = smf(&[&args[..], extra].concat());
         let err = stderr(&r);
@@ -489,7 +492,7 @@ fn torch_save(out: &Path, code: &str) {
 #[test]
 fn libtorch_errors_reach_the_user_without_the_cpp_stack_trace() {
     let d = case_dir("cpp_trace");
-    let export = "$SMF export --format torchscript --height 64 --width 64 --out missing/m.pt --device cpu";
+    let export = "$SMF export --format torchscript --height 64 --width 64 --out missing/m.pt --device cpu --random-weights";
     hostile("export into a missing folder", &d, export, &["missing"]);
     torch_save(
         &d,

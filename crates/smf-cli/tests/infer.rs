@@ -175,8 +175,8 @@ fn seeded_random_weights_repeat_exactly_and_another_seed_differs() {
     let dir = scratch().join("seeded");
     let run = |seed: &str, name: &str| {
         let path = dir.join(name);
-        let (_, err) = ok(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&path), "--device", "cpu", "--seed", seed]);
-        assert!(err.contains("random weights"), "{err}");
+        let (_, err) = ok(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&path), "--device", "cpu", "--random-weights", "--seed", seed]);
+        assert!(err.contains("--random-weights: the \"tiny\" network is untrained"), "{err}");
         read_disparity(&path).unwrap().data
     };
     let a = run("3", "a.pfm");
@@ -275,4 +275,27 @@ fn a_pair_over_the_memory_budget_runs_in_strips() {
     ok(&[&base[..], &["--out", s(&explicit), "--strip-rows", "320"]].concat());
     assert_eq!(read_disparity(&auto).unwrap(), read_disparity(&explicit).unwrap());
     fails(&[&base[..], &["--out", s(&explicit), "--strip-rows", "100"]].concat(), &["--strip-rows", "100", "multiple of 32"]);
+}
+
+/// With no network flag `smf infer` runs the shipped pre-trained weights (the same map as naming
+/// them), says so, and refuses a --config they do not fit; untrained networks only on request.
+#[test]
+fn no_network_flag_means_the_shipped_weights_and_random_weights_must_be_asked_for() {
+    let pair = small_pair();
+    let dir = scratch().join("shipped_default");
+    let shipped = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
+    let (a, b) = (dir.join("default.pfm"), dir.join("named.pfm"));
+    let base = ["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--device", "cpu"];
+    let (_, err) = ok(&[&base[..], &["--out", s(&a)]].concat());
+    assert!(err.contains("no --checkpoint: the shipped pre-trained weights") && err.contains("dinov2_vit_s_synthetic.safetensors"), "{err}");
+    ok(&[&base[..], &["--out", s(&b), "--checkpoint", s(&shipped)]].concat());
+    assert_eq!(read_disparity(&a).unwrap().data, read_disparity(&b).unwrap().data);
+    let out = dir.join("x.pfm");
+    let with_out = [&base[..], &["--out", s(&out)]].concat();
+    fails(&[&with_out[..], &["--config", "tiny"]].concat(), &["--config tiny without --checkpoint", "dinov2_vit_s", "--random-weights"]);
+    let o = smf(&[&with_out[..], &["--seed", "3"]].concat());
+    assert!(!o.status.success() && stderr(&o).contains("--random-weights"), "--seed alone: {}", stderr(&o));
+    let o = smf(&[&with_out[..], &["--random-weights", "--checkpoint", s(&shipped)]].concat());
+    assert!(!o.status.success() && stderr(&o).contains("cannot be used with"), "{}", stderr(&o));
+    assert!(!out.exists(), "a refused command writes nothing");
 }

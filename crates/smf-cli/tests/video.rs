@@ -107,7 +107,7 @@ fn bad_videos_are_clear_errors() {
     std::fs::write(&junk, b"not a video at all").unwrap();
     let out = c.dir.join("bad_out");
     let run = |l: &Path, r: &Path, ffmpeg: &Path| {
-        let o = smf_video(&["infer", "--device", "cpu", "--left", s(l), "--right", s(r), "--out", s(&out)], ffmpeg);
+        let o = smf_video(&["infer", "--device", "cpu", "--random-weights", "--left", s(l), "--right", s(r), "--out", s(&out)], ffmpeg);
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         assert!(!stderr(&o).contains("panicked"));
         stderr(&o)

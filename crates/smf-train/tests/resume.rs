@@ -16,6 +16,14 @@ fn losses(reports: &[smf_train::StageReport], stage: Stage) -> Vec<HashMap<Strin
     reports.iter().filter(|r| r.stage == stage).flat_map(|r| r.losses.clone()).collect()
 }
 
+/// The tests of this file one at a time: a run seeds libtorch's process-wide generator at every
+/// step, so two runs on two test threads would draw from each other's sequence.
+static ONE_RUN_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_RUN_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn run(cfg: TrainConfig, resume: bool, max: Option<u64>, cpu: &CpuInfo) -> Vec<smf_train::StageReport> {
     let opts = RunOptions { resume, quiet: true, max_steps_this_run: max };
     Trainer::new_for_cpu(cfg, opts, Arc::new(AtomicBool::new(false)), cpu).unwrap().run().unwrap()
@@ -59,6 +67,7 @@ fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &C
 
 #[test]
 fn resuming_reproduces_the_uninterrupted_losses() {
+    let _one = serial();
     resume_is_exact(config, CpuInfo::current());
 }
 
@@ -67,6 +76,7 @@ fn resuming_reproduces_the_uninterrupted_losses() {
 /// near fp32's.
 #[test]
 fn bf16_stages_resume_exactly_and_stay_near_fp32() {
+    let _one = serial();
     let bf16 = |dir: &std::path::Path, out: &str| config_with(dir, out, |t| t.replace("batch_size = 1\n", "batch_size = 1\nprecision = \"bf16\"\n"));
     let tmp = tempfile::tempdir().unwrap();
     let cfg = bf16(tmp.path(), "refused");
