@@ -366,26 +366,12 @@ fn train_config_args(extra: &[String]) -> Vec<String> {
     out
 }
 
-/// `cargo xtask teacher [--config F]`: OpenCV's SGBM (scripts/sgbm.py, in the .venv) on every pair
-/// the training config needs a classical map for — the fine-tuning stage's teacher labels and the
-/// evaluation set's reference — listed by `smf train --teacher-jobs`. Up-to-date maps are kept.
+/// `cargo xtask teacher [--config F]`: `smf teacher` (OpenCV's SGBM on every pair the training
+/// config needs a classical map for — the fine-tuning stage's teacher labels and the evaluation
+/// set's reference; up-to-date maps are kept).
 fn teacher(extra: &[String]) -> Result<()> {
     setup::ensure()?;
-    let out = cargo()
-        .args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--teacher-jobs"])
-        .args(extra)
-        .stderr(std::process::Stdio::inherit())
-        .output()
-        .context("running smf train --teacher-jobs")?;
-    if !out.status.success() {
-        bail!("smf train --teacher-jobs failed with {}", out.status);
-    }
-    if out.stdout.is_empty() {
-        return Ok(());
-    }
-    let jobs = root().join("target/teacher-jobs.tsv");
-    std::fs::write(&jobs, &out.stdout).with_context(|| format!("writing {}", jobs.display()))?;
-    run(Command::new(setup::venv_python()).arg(root().join("scripts/sgbm.py")).arg("--jobs").arg(&jobs))
+    run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "teacher"]).args(extra))
 }
 
 fn fuzz(extra: &[String]) -> Result<()> {

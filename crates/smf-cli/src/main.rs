@@ -8,6 +8,8 @@
 //! smf infer --dataset kitti2015 --root KITTI --split testing --kitti-submission --out submit/   # submit/disp_0/*.png
 //! smf eval  --dataset kitti2015 --root KITTI --checkpoint C --csv per_image.csv
 //! smf rectify --calib stereo.yml --left raw/left.png --right raw/right.png --out-dir rect/   # rect/im0.png im1.png calib.txt
+//! smf range --left rect/left --right rect/right                # the rig's largest disparity, px
+//! smf teacher --config mine.toml                               # SGBM maps beside the left images
 //! smf convert --input sam_vit_l_0b3195.pth --output sam_vit_l.safetensors --model sam_vit_l
 //! smf convert --input checkpoint_000019.ckpt --output cfnet.safetensors --config cfnet
 //! smf export --checkpoint C --format torchscript --height 512 --width 768 --out smformer.pt
@@ -24,7 +26,11 @@ mod memory;
 mod model;
 mod outputs;
 mod pairs;
+mod range;
 mod rectify;
+mod sgbm;
+#[cfg(feature = "train")]
+mod teacher;
 #[cfg(feature = "train")]
 mod train;
 mod unrectified;
@@ -50,6 +56,8 @@ enum Command {
     Eval(eval_args::EvalArgs),
     /// Undistort and rectify stereo pairs from a rig's calibration (OpenCV, ROS, KITTI, Middlebury files).
     Rectify(rectify::RectifyArgs),
+    /// The largest disparity of a rig's pairs, estimated by the network with a left-right check (prints it in px).
+    Range(range::RangeArgs),
     /// Export the network as TorchScript (traced from the Rust network) or ONNX.
     Export(Box<export::ExportArgs>),
     /// Convert an official or training checkpoint into our safetensors, listing renamed and dropped keys.
@@ -57,6 +65,9 @@ enum Command {
     /// Pre-train and/or fine-tune (defaults: the main job — the shipped `dinov2_vit_s` adapted to Motorcycle without labels; `--print-defaults`).
     #[cfg(feature = "train")]
     Train(train::TrainArgs),
+    /// OpenCV SGBM maps for a training config's teacher labels and reference line (up-to-date maps are kept).
+    #[cfg(feature = "train")]
+    Teacher(teacher::TeacherArgs),
 }
 
 fn run(command: Command) -> anyhow::Result<()> {
@@ -72,10 +83,13 @@ fn run(command: Command) -> anyhow::Result<()> {
             }
         }
         Command::Rectify(args) => rectify::run(args)?,
+        Command::Range(args) => range::run(args)?,
         Command::Convert(args) => convert::run(args)?,
         Command::Export(args) => export::run(*args)?,
         #[cfg(feature = "train")]
         Command::Train(args) => train::run(args)?,
+        #[cfg(feature = "train")]
+        Command::Teacher(args) => teacher::run(args)?,
     }
     Ok(())
 }

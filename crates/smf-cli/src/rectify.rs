@@ -5,7 +5,9 @@
 //! `smf infer --depth --calib` reads.
 //!
 //! One pair → `<out-dir>/im0.png`, `im1.png`, `calib.txt`; folders or patterns →
-//! `<out-dir>/left/<name>.png`, `<out-dir>/right/<name>.png` and one `<out-dir>/calib.txt`.
+//! `<out-dir>/left/<name>.png`, `<out-dir>/right/<name>.png` and one `<out-dir>/calib.txt`; with
+//! `--val-every N`, every N-th pair (the N-th, 2N-th, … in name order) goes to
+//! `<out-dir>/val/left/`, `<out-dir>/val/right/` instead, held back for validation.
 
 use crate::pairs;
 use crate::unrectified::warn_if_unrectified;
@@ -36,6 +38,10 @@ pub struct RectifyArgs {
     /// Output folder: im0.png, im1.png, calib.txt for one pair; left/, right/, calib.txt for many.
     #[arg(long)]
     pub out_dir: PathBuf,
+    /// Hold back every N-th pair (N ≥ 2) for validation: it goes to `<out-dir>/val/left/` and
+    /// `val/right/` instead of `left/` and `right/` (folders and patterns only).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(2..))]
+    pub val_every: Option<u64>,
     /// Free scaling as OpenCV's: 0 keeps only valid pixels, 1 keeps every source pixel (black borders); unset = OpenCV's default (-1).
     #[arg(long, allow_hyphen_values = true)]
     pub alpha: Option<f64>,
@@ -69,23 +75,31 @@ fn maps(c: &StereoCalibration, alpha: Option<f64>) -> Result<Maps> {
     Ok(Maps { rect: Some(r), left: Some(left), right: Some(right) })
 }
 
-/// Where one pair's rectified views go.
-fn targets(out: &Path, single: bool, s: &SampleFiles) -> (PathBuf, PathBuf) {
-    if single {
-        (out.join("im0.png"), out.join("im1.png"))
-    } else {
-        (out.join("left").join(format!("{}.png", s.name)), out.join("right").join(format!("{}.png", s.name)))
+/// How the pairs are laid out: one pair, or folders with every `val_every`-th pair held back.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    single: bool,
+    val_every: Option<u64>,
+}
+
+/// Where pair `index` (0-based)'s rectified views go.
+fn targets(out: &Path, layout: Layout, index: usize, s: &SampleFiles) -> (PathBuf, PathBuf) {
+    if layout.single {
+        return (out.join("im0.png"), out.join("im1.png"));
     }
+    let held_back = layout.val_every.is_some_and(|n| (index as u64 + 1) % n == 0);
+    let dir = if held_back { out.join("val") } else { out.to_path_buf() };
+    (dir.join("left").join(format!("{}.png", s.name)), dir.join("right").join(format!("{}.png", s.name)))
 }
 
 /// Refuse outputs that would overwrite an input image or the calibration, or one another.
-fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, single: bool) -> Result<()> {
+fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, layout: Layout) -> Result<()> {
     let mut inputs: Vec<(String, PathBuf)> = vec![("calibration (--calib)".into(), a.calib.clone())];
     inputs.extend(a.calib_right.clone().map(|p| ("calibration (--calib-right)".to_string(), p)));
     let files: Vec<SampleFiles> = (0..ds.len()).filter_map(|i| ds.files(i).cloned()).collect();
     inputs.extend(files.iter().flat_map(|s| [("left image".to_string(), s.left.clone()), ("right image".to_string(), s.right.clone())]));
     let mut outputs = vec![("--out-dir".to_string(), a.out_dir.join("calib.txt"))];
-    outputs.extend(files.iter().flat_map(|s| <[PathBuf; 2]>::from(targets(&a.out_dir, single, s)).map(|p| ("--out-dir".to_string(), p))));
+    outputs.extend(files.iter().enumerate().flat_map(|(i, s)| <[PathBuf; 2]>::from(targets(&a.out_dir, layout, i, s)).map(|p| ("--out-dir".to_string(), p))));
     crate::outputs::check_distinct(&inputs, &outputs)
 }
 
@@ -123,7 +137,11 @@ pub fn run(a: RectifyArgs) -> Result<()> {
         }
     }
     let (ds, single) = pairs::from_paths(&a.left, &a.right, None, None)?;
-    check_outputs(&a, ds.as_ref(), single)?;
+    if let Some(n) = a.val_every.filter(|_| single) {
+        bail!("--val-every {n} splits folders or patterns of pairs; --left {} is one image", a.left.display());
+    }
+    let layout = Layout { single, val_every: a.val_every };
+    check_outputs(&a, ds.as_ref(), layout)?;
     if let Some(first) = ds.files(0) {
         // the size check before the maps, which are as large as the calibration says
         read_view(&calib, "left", &first.left).with_context(|| format!("pair 1/{} ({})", ds.len(), first.name))?;
@@ -131,11 +149,13 @@ pub fn run(a: RectifyArgs) -> Result<()> {
     let m = maps(&calib, a.alpha)?;
     for i in 0..ds.len() {
         let s = ds.files(i).with_context(|| format!("pair {}/{} has no files", i + 1, ds.len()))?;
-        rectify_pair(&calib, &m, s, targets(&a.out_dir, single, s)).with_context(|| format!("pair {}/{} ({})", i + 1, ds.len(), s.name))?;
+        rectify_pair(&calib, &m, s, targets(&a.out_dir, layout, i, s)).with_context(|| format!("pair {}/{} ({})", i + 1, ds.len(), s.name))?;
     }
     let path = a.out_dir.join("calib.txt");
     let text = rectify::rectified_calib_txt(&calib, m.rect.as_ref());
     smf_core::fs::atomic_write(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
-    eprintln!("wrote {}\n{} pair(s) rectified", path.display(), ds.len());
+    let held = a.val_every.map_or(0, |n| ds.len() as u64 / n);
+    let split = if held > 0 { format!(" ({held} held back in {})", a.out_dir.join("val").display()) } else { String::new() };
+    eprintln!("wrote {}\n{} pair(s) rectified{split}", path.display(), ds.len());
     Ok(())
 }

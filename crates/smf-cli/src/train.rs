@@ -35,7 +35,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub print_config: bool,
     /// Print the classical-matcher jobs the config needs (teacher and reference maps), one
-    /// `left<TAB>right<TAB>out<TAB>max_disp` line each, and exit (`cargo xtask teacher` runs them).
+    /// `left<TAB>right<TAB>out<TAB>max_disp` line each (`max_disp = "auto"` estimated), and exit
+    /// (`smf teacher` runs them; `smf train` itself does when maps are missing).
     #[arg(long)]
     pub teacher_jobs: bool,
     /// Data-parallel over N local worker processes (Gloo on CPU, NCCL on CUDA); for several
@@ -123,17 +124,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
         return launch(args.nproc);
     }
     let mut cfg = TrainConfig::load(args.config.as_deref())?;
-    if args.teacher_jobs {
-        for j in cfg.teacher_jobs()? {
-            println!("{}\t{}\t{}\t{}", j.left.display(), j.right.display(), j.out.display(), j.max_disp);
-        }
-        return Ok(());
-    }
     if let Some(dir) = args.out_dir {
         cfg.out_dir = dir;
     }
     if let Some(d) = args.device {
         cfg.device = d.parse()?;
+    }
+    if args.teacher_jobs {
+        for j in crate::teacher::jobs(&cfg, &cfg.device.to_string())? {
+            println!("{}\t{}\t{}\t{}", j.left.display(), j.right.display(), j.out.display(), j.max_disp);
+        }
+        return Ok(());
     }
     if args.print_config {
         print!("{}", cfg.to_toml()?);
@@ -142,6 +143,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     check_outputs(args.config.as_deref(), &cfg)?;
     let config = args.config.as_ref().map_or_else(|| "the default config".to_string(), |p| format!("--config {}", p.display()));
     check_step_memory(&cfg).context(config)?;
+    crate::teacher::before_training(&cfg)?;
     let stop = Arc::new(AtomicBool::new(false));
     let steps = Arc::new(AtomicU64::new(0));
     let (flag, done) = (stop.clone(), steps.clone());

@@ -125,6 +125,34 @@ fn folders_of_pairs_go_to_left_and_right_subfolders_with_one_calib_txt() {
 }
 
 #[test]
+fn val_every_holds_every_nth_pair_back_in_val() {
+    let (dir, _) = scene();
+    let (lf, rf) = (scratch().join("split/L"), scratch().join("split/R"));
+    let names = ["a", "b", "c", "d", "e"];
+    for (src, dst) in [("left.png", &lf), ("right.png", &rf)] {
+        std::fs::create_dir_all(dst).unwrap();
+        for name in names {
+            std::fs::copy(dir.join(src), dst.join(format!("{name}.png"))).unwrap();
+        }
+    }
+    let out = scratch().join("split/out");
+    let (_, err) = ok(&["rectify", "--calib", s(&dir.join("rig.yml")), "--left", s(&lf), "--right", s(&rf), "--out-dir", s(&out), "--val-every", "2"]);
+    assert!(err.contains("5 pair(s) rectified (2 held back in"), "{err}");
+    for (i, name) in names.iter().enumerate() {
+        let held = (i + 1) % 2 == 0;
+        for view in ["left", "right"] {
+            let (train, val) = (out.join(view).join(format!("{name}.png")), out.join("val").join(view).join(format!("{name}.png")));
+            assert_eq!((train.is_file(), val.is_file()), (!held, held), "{name} {view}");
+        }
+    }
+    assert!(out.join("calib.txt").is_file());
+    let one = scratch().join("split/one");
+    fails(&["rectify", "--calib", s(&dir.join("rig.yml")), "--left", s(&dir.join("left.png")), "--right", s(&dir.join("right.png")), "--out-dir", s(&one), "--val-every", "2"], &["--val-every 2", "one image"]);
+    let o = smf(&["rectify", "--calib", s(&dir.join("rig.yml")), "--left", s(&lf), "--right", s(&rf), "--out-dir", s(&one), "--val-every", "1"]);
+    assert!(!o.status.success() && stderr(&o).contains("--val-every"), "{}", stderr(&o));
+}
+
+#[test]
 fn a_middlebury_calibration_is_already_rectified_and_carried_over() {
     let pair = small_pair();
     let out = scratch().join("middlebury_out");

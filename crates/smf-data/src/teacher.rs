@@ -1,7 +1,7 @@
 //! Teacher labels for label-free adaptation (notes/self_supervised_stereo.md, "Classical stereo as
 //! a teacher"; an addition to the paper behind `[finetune.teacher]`): a classical matcher's
 //! confidence-filtered disparity for each unlabeled pair, stored beside its left image as
-//! `<left stem><suffix>` (default `im0.sgbm.pfm` for `im0.png`, written by `cargo xtask teacher`),
+//! `<left stem><suffix>` (default `im0.sgbm.pfm` for `im0.png`, written by `smf teacher`),
 //! with +inf / NaN / 0 where the matcher gave no value. [`TeacherDataset`] serves the pairs with
 //! that map in place of any ground truth, so the ground truth of the target can never leak into
 //! adaptation.
@@ -19,13 +19,59 @@ pub struct TeacherConfig {
     pub enabled: bool,
     /// Appended to the left image's stem to name its teacher map.
     pub suffix: String,
-    /// The matcher's search range in pixels when the pair's calibration gives none (`ndisp`).
-    pub max_disp: f64,
+    /// The matcher's search range in pixels when the pair's calibration gives none (`ndisp`), or
+    /// `"auto"`: the estimate of `smf range` over the stage's pairs, found by `smf teacher`.
+    pub max_disp: MaxDisp,
 }
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        Self { enabled: true, suffix: ".sgbm.pfm".into(), max_disp: 192.0 }
+        Self { enabled: true, suffix: ".sgbm.pfm".into(), max_disp: MaxDisp::Pixels(192.0) }
+    }
+}
+
+/// A search range: pixels, or `"auto"` (estimated from the pairs themselves).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "RawMaxDisp", into = "RawMaxDisp")]
+pub enum MaxDisp {
+    /// This many pixels.
+    Pixels(f64),
+    /// Estimated by the network with a left-right check (`smf range`).
+    Auto,
+}
+
+/// [`MaxDisp`] as written in TOML: a number or the string `"auto"`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+enum RawMaxDisp {
+    Pixels(f64),
+    Word(String),
+}
+
+impl TryFrom<RawMaxDisp> for MaxDisp {
+    type Error = String;
+    fn try_from(raw: RawMaxDisp) -> std::result::Result<Self, String> {
+        match raw {
+            RawMaxDisp::Pixels(d) if d.is_finite() && d > 0.0 => Ok(Self::Pixels(d)),
+            RawMaxDisp::Word(w) if w == "auto" => Ok(Self::Auto),
+            RawMaxDisp::Pixels(d) => Err(format!("max_disp = {d}: expected a positive number of pixels or \"auto\"")),
+            RawMaxDisp::Word(w) => Err(format!("max_disp = {w:?}: expected a positive number of pixels or \"auto\"")),
+        }
+    }
+}
+
+impl From<MaxDisp> for RawMaxDisp {
+    fn from(m: MaxDisp) -> Self {
+        match m {
+            MaxDisp::Pixels(d) => Self::Pixels(d),
+            MaxDisp::Auto => Self::Word("auto".into()),
+        }
+    }
+}
+
+impl From<f64> for MaxDisp {
+    fn from(d: f64) -> Self {
+        Self::Pixels(d)
     }
 }
 
@@ -59,7 +105,7 @@ impl TeacherDataset {
         for i in 0..inner.len() {
             let path = Self::path_of(inner.as_ref(), &cfg, i)?;
             if !path.is_file() {
-                return Err(Error::invalid(path.display().to_string(), "teacher disparity missing: run `cargo xtask teacher --config <your training config>`"));
+                return Err(Error::invalid(path.display().to_string(), "teacher disparity missing: run `smf teacher --config <your training config>` (`smf train` runs it when maps are missing)"));
             }
         }
         Ok(Self { inner, cfg })
@@ -116,7 +162,7 @@ mod tests {
         let inner = crate::spec::DataSpec::Middlebury { root: dir.path().into() }.open().unwrap();
         let cfg = TeacherConfig::default();
         let err = TeacherDataset::new(inner.clone(), cfg.clone()).err().unwrap().to_string();
-        assert!(err.contains("im0.sgbm.pfm") && err.contains("cargo xtask teacher"), "{err}");
+        assert!(err.contains("im0.sgbm.pfm") && err.contains("smf teacher"), "{err}");
         // a teacher with holes (0) and a value elsewhere
         let mut data = vec![5.0f32; gt.width * gt.height];
         data[0] = 0.0;

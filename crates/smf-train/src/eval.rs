@@ -141,8 +141,10 @@ pub struct TeacherJob {
     pub max_disp: f64,
 }
 
-/// The jobs of every pair of `data` for maps named with `suffix`.
-pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: f64) -> Result<Vec<TeacherJob>> {
+/// The jobs of every pair of `data` for maps named with `suffix`; a pair without a calibrated
+/// `ndisp` needs `default_max_disp` in pixels (`smf teacher` resolves `"auto"` before this).
+pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: impl Into<smf_data::teacher::MaxDisp>) -> Result<Vec<TeacherJob>> {
+    let default_max_disp = default_max_disp.into();
     (0..data.len())
         .map(|i| {
             let files = data.files(i).ok_or_else(|| Error::invalid(data.name(), "classical maps need a dataset read from files"))?;
@@ -154,7 +156,12 @@ pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: f64) -> 
                 left: files.left.clone(),
                 right: files.right.clone(),
                 out: smf_data::teacher::teacher_path(&files.left, suffix),
-                max_disp: ndisp.unwrap_or(default_max_disp),
+                max_disp: match (ndisp, default_max_disp) {
+                    (Some(d), _) | (None, smf_data::teacher::MaxDisp::Pixels(d)) => d,
+                    (None, smf_data::teacher::MaxDisp::Auto) => {
+                        return Err(Error::invalid(files.left.display().to_string(), "teacher max_disp = \"auto\" must be estimated first: run `smf teacher` (or `smf train`), which does it"))
+                    }
+                },
             })
         })
         .collect()
