@@ -151,6 +151,20 @@ mod tests {
     use super::*;
 
     #[test]
+    fn max_disp_is_pixels_or_auto() {
+        let parse = |v: &str| toml::from_str::<TeacherConfig>(&format!("max_disp = {v}")).map(|c| c.max_disp).map_err(|e| e.to_string());
+        assert_eq!(parse("160"), Ok(MaxDisp::Pixels(160.0)));
+        assert_eq!(parse("96.5"), Ok(MaxDisp::Pixels(96.5)));
+        assert_eq!(parse("\"auto\""), Ok(MaxDisp::Auto));
+        for bad in ["\"big\"", "-3", "0"] {
+            let e = parse(bad).unwrap_err();
+            assert!(e.contains("expected a positive number of pixels or \"auto\""), "{bad}: {e}");
+        }
+        let back = toml::to_string(&TeacherConfig { max_disp: MaxDisp::Auto, ..Default::default() }).unwrap();
+        assert!(back.contains("max_disp = \"auto\""), "{back}");
+    }
+
+    #[test]
     fn teacher_maps_replace_the_ground_truth_of_the_real_pair() {
         let root = smf_core::workspace_root().join("data/motorcycle");
         let inner = crate::spec::DataSpec::Middlebury { root: root.clone() }.open().unwrap();
