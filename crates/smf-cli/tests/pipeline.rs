@@ -41,7 +41,7 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     for (from, to) in [(&pair.left, "im0.png"), (&pair.right, "im1.png"), (&pair.gt, "disp0GT.pfm"), (&pair.calib, "calib.txt")] {
         std::fs::copy(from, scene.join(to)).unwrap();
     }
-    // the teacher's and the reference's map, as `cargo xtask teacher` writes it
+    // the teacher's and the reference's map, as `smf teacher` writes it
     let sgbm = scene.join("im0.sgbm.pfm");
     smf_core::reference::run_script("sgbm.py", &["--left", s(&scene.join("im0.png")), "--right", s(&scene.join("im1.png")), "--out", s(&sgbm), "--max-disp", "64"]).unwrap();
     let weights = smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors");
