@@ -122,7 +122,7 @@ mod tests {
     }
 
     #[test]
-    fn one_pair_shifted_by_8_px_gets_a_map_of_8_px() {
+    fn one_pair_gets_a_map_close_to_its_ground_truth() {
         let dir = tempfile::tempdir().unwrap();
         let scene = smf_data::synthetic::generate(&smf_data::synthetic::SyntheticConfig::test_scene(160, 96, 8.0, Some(smf_core::workspace_root().join("data/textures")), 1), 0).unwrap();
         let (l, r, out) = (dir.path().join("l.png"), dir.path().join("r.png"), dir.path().join("l.sgbm.pfm"));

@@ -120,7 +120,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
         print!("{}", TrainConfig::default_toml());
         return Ok(());
     }
-    if args.nproc > 1 && !args.print_config && std::env::var_os("WORLD_SIZE").is_none() {
+    let worker = std::env::var_os("WORLD_SIZE").is_some();
+    if args.nproc > 1 && !args.print_config && !worker {
+        // the teacher step once, here, not in every worker
+        crate::teacher::before_training(&TrainConfig::load(args.config.as_deref())?)?;
         return launch(args.nproc);
     }
     let mut cfg = TrainConfig::load(args.config.as_deref())?;
@@ -143,7 +146,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     check_outputs(args.config.as_deref(), &cfg)?;
     let config = args.config.as_ref().map_or_else(|| "the default config".to_string(), |p| format!("--config {}", p.display()));
     check_step_memory(&cfg).context(config)?;
-    crate::teacher::before_training(&cfg)?;
+    if !worker {
+        crate::teacher::before_training(&cfg)?;
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let steps = Arc::new(AtomicU64::new(0));
     let (flag, done) = (stop.clone(), steps.clone());
