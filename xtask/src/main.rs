@@ -279,27 +279,24 @@ fn heldout(extra: &[String]) -> Result<()> {
     }
     let stage3 = root().join(STAGES[2].0);
     let out_dir = root().join("runs/heldout");
-    let config = heldout_config(&std::fs::read_to_string(&stage3).with_context(|| format!("reading {}", stage3.display()))?, &checkpoint, &out_dir)
-        .with_context(|| format!("taking the held-out scenes from {}", stage3.display()))?;
+    let config = heldout_config(&stage3, &checkpoint, &out_dir)?;
     std::fs::create_dir_all(&out_dir)?;
     let path = out_dir.join("heldout.toml");
     std::fs::write(&path, config)?;
     run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--quiet", "--config"]).arg(&path).args(&rest))
 }
 
-/// The evaluation-only training config of [`heldout`]: `pretrain_config`'s `[eval]` (its best-
-/// checkpoint tracking off), starting from `checkpoint`, with both training stages switched off.
-fn heldout_config(pretrain_config: &str, checkpoint: &Path, out_dir: &Path) -> Result<String> {
-    let parsed: toml::Table = pretrain_config.parse()?;
-    let mut eval = parsed.get("eval").and_then(|e| e.as_table()).cloned().context("no [eval] table")?;
-    eval.insert("keep_best".into(), false.into());
+/// The evaluation-only training config of [`heldout`]: `extends` the stage-3 pre-training config
+/// at `pretrain_config` (its `[eval]`, best-checkpoint tracking off), starting from `checkpoint`,
+/// with its training stage switched off.
+fn heldout_config(pretrain_config: &Path, checkpoint: &Path, out_dir: &Path) -> Result<String> {
     let mut cfg = toml::Table::new();
+    cfg.insert("extends".into(), pretrain_config.display().to_string().into());
     cfg.insert("init".into(), checkpoint.display().to_string().into());
     cfg.insert("out_dir".into(), out_dir.display().to_string().into());
-    for stage in ["pretrain", "finetune"] {
-        cfg.insert(stage.into(), toml::Value::Table(toml::Table::from_iter([("enabled".to_string(), false.into())])));
-    }
-    cfg.insert("eval".into(), eval.into());
+    let off = |key: &str, value: bool| toml::Value::Table(toml::Table::from_iter([(key.to_string(), value.into())]));
+    cfg.insert("pretrain".into(), off("enabled", false));
+    cfg.insert("eval".into(), off("keep_best", false));
     Ok(toml::to_string(&cfg)?)
 }
 
@@ -446,15 +443,14 @@ mod tests {
     /// `heldout` scores on exactly the stage-3 pre-training's held-out scenes, with no training.
     #[test]
     fn the_heldout_config_is_the_pretrainings_eval_without_training() {
-        let stage3 = std::fs::read_to_string(root().join(STAGES[2].0)).unwrap();
+        let stage3 = root().join(STAGES[2].0);
         let text = heldout_config(&stage3, Path::new("/x/c.safetensors"), Path::new("/runs/h")).unwrap();
         let cfg: toml::Table = text.parse().unwrap();
-        let (ours, theirs) = (cfg["eval"].as_table().unwrap(), stage3.parse::<toml::Table>().unwrap()["eval"].as_table().unwrap().clone());
-        assert_eq!(ours["data"], theirs["data"]);
-        assert_eq!((ours["data"]["seed"].as_integer(), ours["data"]["length"].as_integer()), (Some(777), Some(8)));
-        assert_eq!((ours["keep_best"].as_bool(), cfg["init"].as_str()), (Some(false), Some("/x/c.safetensors")));
-        assert!(["pretrain", "finetune"].iter().all(|s| cfg[*s]["enabled"].as_bool() == Some(false)));
-        assert!(heldout_config("[pretrain]\nsteps = 1\n", Path::new("c"), Path::new("o")).is_err());
+        assert_eq!((cfg["extends"].as_str(), cfg["init"].as_str()), (stage3.to_str(), Some("/x/c.safetensors")));
+        assert_eq!((cfg["eval"]["keep_best"].as_bool(), cfg["pretrain"]["enabled"].as_bool()), (Some(false), Some(false)));
+        let theirs: toml::Table = std::fs::read_to_string(&stage3).unwrap().parse().unwrap();
+        assert_eq!((theirs["eval"]["data"]["seed"].as_integer(), theirs["eval"]["data"]["length"].as_integer()), (Some(777), Some(8)));
+        assert!(theirs.get("finetune").is_none(), "the stage-3 config trains nothing but its pre-training");
     }
 
     #[test]

@@ -62,7 +62,7 @@ enum Command {
     Export(Box<export::ExportArgs>),
     /// Convert an official or training checkpoint into our safetensors, listing renamed and dropped keys.
     Convert(convert::ConvertArgs),
-    /// Pre-train and/or fine-tune (defaults: the main job — the shipped `dinov2_vit_s` adapted to Motorcycle without labels; `--print-defaults`).
+    /// Pre-train and/or fine-tune (no --config: the main job — the shipped `dinov2_vit_s` adapted to Motorcycle without labels; `--print-config`).
     #[cfg(feature = "train")]
     Train(train::TrainArgs),
     /// OpenCV SGBM maps for a training config's teacher labels and reference line (up-to-date maps are kept).

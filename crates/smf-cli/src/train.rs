@@ -1,5 +1,5 @@
-//! `smf train`: the training engine of smf-train on the embedded defaults, a user TOML merged
-//! over them, or both; Ctrl-C stops after the current step with a checkpoint.
+//! `smf train`: the training engine of smf-train on the embedded main job or a user TOML (which
+//! may `extends` it); Ctrl-C stops after the current step with a checkpoint.
 
 use anyhow::{bail, Context, Result};
 use smf_stereo::StereoConfig;
@@ -11,8 +11,9 @@ use std::sync::Arc;
 /// Arguments of `smf train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// TOML merged over the defaults (only the keys you change; `--print-defaults` shows the
-    /// defaults, `--print-config` the merged result).
+    /// The training config (TOML): complete over the paper's defaults (`--print-defaults`), or
+    /// `extends = "default"` (the main job) and only the keys you change; without it, the main job.
+    /// `--print-config` shows the result.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Continue from the newest checkpoints in the run folder.
@@ -27,10 +28,10 @@ pub struct TrainArgs {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
-    /// Print the default configuration and exit.
+    /// Print the defaults every key a config leaves out takes (the paper's recipe) and exit.
     #[arg(long)]
     pub print_defaults: bool,
-    /// Print the effective configuration (the defaults, `--config` merged over them, then
+    /// Print the effective configuration (`--config` with what it extends, paths resolved, then
     /// `--out-dir` and `--device`: what the run would use) as TOML, and exit.
     #[arg(long)]
     pub print_config: bool,
@@ -117,7 +118,7 @@ fn check_step_memory(cfg: &TrainConfig) -> Result<()> {
 
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.print_defaults {
-        print!("{}", TrainConfig::default_toml());
+        print!("{}", TrainConfig::paper_defaults()?.to_toml()?);
         return Ok(());
     }
     let worker = std::env::var_os("WORLD_SIZE").is_some();

@@ -214,10 +214,11 @@ fn a_long_output_name_gets_a_short_temp_name() {
     assert!(read_disparity(d.join(&name)).is_ok());
 }
 
-/// A synthetic pre-training config (no data files needed) of `steps` steps of `batch` crops of `crop`.
+/// A synthetic pre-training config (no data files needed; the main job's synthetic scenes and
+/// schedule) of `steps` steps of `batch` crops of `crop`.
 fn short_config(steps: u64, batch: usize, crop: [usize; 2]) -> String {
     format!(
-        "model = \"tiny\"\ninit = \"\"\nthreads = 1\n[pretrain]\nenabled = true\nsteps = {steps}\nbatch_size = {batch}\ncrop = {crop:?}\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
+        "extends = \"default\"\nmodel = \"tiny\"\ninit = \"\"\nthreads = 1\n[pretrain]\nenabled = true\nsteps = {steps}\nbatch_size = {batch}\ncrop = {crop:?}\nworkers = 0\ncheckpoint_every = 1000\nlog_every = 1\n\
          [finetune]\nenabled = false\n[eval]\nenabled = false\n"
     )
 }

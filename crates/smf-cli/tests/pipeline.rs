@@ -11,6 +11,7 @@ use common::*;
 use smf_data::formats::read_disparity;
 
 const SHORT_RUN: &str = r#"
+extends = "default"
 init = "WEIGHTS"
 [finetune]
 steps = 1

@@ -157,6 +157,26 @@ impl DataSpec {
         })
     }
 
+    /// The folders this spec reads, each with its key inside the `data` table (`root`,
+    /// `textures`, `parts[1].root` for the second part of a `concat`).
+    pub fn paths(&self) -> Vec<(String, PathBuf)> {
+        match self {
+            Self::Synthetic(cfg) => cfg.textures.iter().map(|t| ("textures".to_string(), t.clone())).collect(),
+            Self::Sceneflow { root, .. }
+            | Self::Kitti2012 { root, .. }
+            | Self::Kitti2015 { root, .. }
+            | Self::Middlebury { root }
+            | Self::Middeval3 { root, .. }
+            | Self::Eth3d { root, .. }
+            | Self::Booster { root }
+            | Self::Drivingstereo { root, .. }
+            | Self::Folder { root } => vec![("root".to_string(), root.clone())],
+            Self::Concat { parts, .. } => {
+                parts.iter().enumerate().flat_map(|(i, p)| p.paths().into_iter().map(move |(k, path)| (format!("parts[{i}].{k}"), path))).collect()
+            }
+        }
+    }
+
     /// The specs this one reads: its parts for `concat` (recursively), else itself.
     pub fn leaves(&self) -> Vec<&DataSpec> {
         match self {

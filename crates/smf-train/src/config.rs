@@ -1,19 +1,20 @@
-//! The training configuration (TOML). `cargo xtask train` runs the embedded defaults
-//! ([`TrainConfig::default_toml`]); a user file passed with `--config` is merged over them key
-//! by key, so it only needs the values it changes. Unknown keys are errors naming the key.
+//! The training configuration (TOML). The serde defaults are the paper's recipe (§4.1, §3.5;
+//! docs/paper.md lists every default the paper leaves open); a file states what differs, and
+//! builds on another file only where it says so (`extends = "default"`, the embedded main job
+//! `configs/train/default.toml`, or `extends = "<path>.toml"` relative to the file). Relative
+//! paths resolve against the folder of the file that writes them. Unknown keys are errors
+//! naming the key.
 
+use crate::cadence::Cadence;
+use crate::config_file::{self, PathOrigins};
 use crate::optim::AdamWConfig;
 use crate::schedule::ScheduleConfig;
+use serde::de::DeserializeOwned;
 use smf_core::{DeviceSpec, Error, Result};
 use smf_data::augment::AugmentConfig;
 use smf_data::spec::DataSpec;
 use smf_losses::LossConfig;
 use std::path::{Path, PathBuf};
-
-/// The embedded defaults, the main job (`configs/train/default.toml`): start from the shipped
-/// pre-trained `dinov2_vit_s`, fine-tune it self-supervised (with the SGBM teacher) on the real
-/// Motorcycle pair, evaluate on its ground truth.
-const DEFAULT_TOML: &str = include_str!("../../../configs/train/default.toml");
 
 /// One stage (§4.1): what it trains on and for how long.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -34,25 +35,27 @@ pub struct StageConfig {
     pub batch_size: usize,
     /// Random crop `[height, width]` (multiples of 32).
     pub crop: [usize; 2],
-    /// Learning-rate schedule (steps).
+    /// Learning-rate schedule (milestones and warm-up in steps, or fractions of `steps`).
     pub schedule: ScheduleConfig,
     /// Loader worker threads.
     #[serde(default = "two")]
     pub workers: usize,
-    /// Write a checkpoint every this many steps (and at the end).
-    #[serde(default = "hundred")]
-    pub checkpoint_every: u64,
+    /// Write a checkpoint every this many steps (and at the end); this and the cadences below are
+    /// whole steps or, with a decimal point, fractions of `steps` ([`Cadence`]). Default: every
+    /// tenth of the stage.
+    #[serde(default = "a_tenth")]
+    pub checkpoint_every: Cadence,
     /// Evaluate every this many steps (0 = only at the end of the stage).
     #[serde(default)]
-    pub eval_every: u64,
+    pub eval_every: Cadence,
     /// Log to JSONL every this many steps.
     #[serde(default = "one")]
-    pub log_every: u64,
+    pub log_every: Cadence,
     /// Fine-tuning: steps over which the occlusion ratio α grows linearly from 0 to its maximum
     /// (§3.4 curriculum). Unset: the first learning-rate phase (see [`StageConfig::occlusion_ramp`]);
     /// `0`: α at its maximum from the first step (no curriculum).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub occlusion_ramp_steps: Option<u64>,
+    pub occlusion_ramp_steps: Option<Cadence>,
     /// How BatchNorm normalises during this stage's steps (`batch` = each batch's statistics,
     /// updating the running ones; `frozen` = the running statistics of the network it starts
     /// from, unchanged).
@@ -113,8 +116,39 @@ impl StageConfig {
     /// length (§3.4); unset, we end the ramp where the first learning-rate phase ends (the first
     /// milestone: 40 of the 200 fine-tuning epochs, §4.1), or with the stage when there is none.
     pub fn occlusion_ramp(&self) -> u64 {
-        self.occlusion_ramp_steps.unwrap_or_else(|| self.schedule.milestones.first().map_or(self.steps, |m| m.0))
+        match self.occlusion_ramp_steps {
+            Some(ramp) => ramp.of(self.steps),
+            None => self.schedule.milestone_steps(self.steps).first().map_or(self.steps, |m| m.0),
+        }
     }
+
+    /// Checkpoint, evaluation and logging cadences in steps.
+    pub fn every(&self) -> Every {
+        Every { checkpoint: self.checkpoint_every.of(self.steps), eval: self.eval_every.of(self.steps), log: self.log_every.of(self.steps) }
+    }
+
+    /// Every cadence's fraction lies in [0, 1] and the schedule is valid; errors name the key.
+    fn validate_cadences(&self, name: &str) -> std::result::Result<(), String> {
+        let keys = [("checkpoint_every", Some(self.checkpoint_every)), ("eval_every", Some(self.eval_every)), ("log_every", Some(self.log_every)), ("occlusion_ramp_steps", self.occlusion_ramp_steps)];
+        for (key, c) in keys {
+            c.map_or(Ok(()), |c| c.validate(&format!("{name}.{key}")))?;
+        }
+        self.schedule.validate(self.steps).map_err(|e| format!("{name}.schedule: {e}"))
+    }
+}
+
+/// A stage's periodic tasks in steps ([`StageConfig::every`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Every {
+    /// Steps between checkpoints.
+    pub checkpoint: u64,
+    /// Steps between evaluations (0: only at the end).
+    pub eval: u64,
+    /// Steps between log lines.
+    pub log: u64,
+}
+
+impl StageConfig {
 
     /// The curriculum's progress (0 → 1) at optimiser step `step`.
     pub fn occlusion_progress(&self, step: u64) -> f64 {
@@ -141,14 +175,14 @@ pub struct ReferenceConfig {
 fn yes() -> bool {
     true
 }
-fn one() -> u64 {
-    1
+fn one() -> Cadence {
+    Cadence::Steps(1)
+}
+fn a_tenth() -> Cadence {
+    Cadence::Fraction(0.1)
 }
 fn two() -> usize {
     2
-}
-fn hundred() -> u64 {
-    100
 }
 
 /// Validation after each stage (and every `eval_every` steps).
@@ -202,25 +236,31 @@ pub enum BestBy {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    /// Network: a preset name from `configs/` (`tiny`, `sam_vit_l`, ...) or a path to a TOML file.
+    /// Network: a preset name from `configs/` (`tiny`, `sam_vit_l`, ...) or a path to a TOML
+    /// file. Default: the paper's `sam_vit_l`.
+    #[serde(default = "paper_model")]
     pub model: String,
     /// Override of the network's maximum disparity.
     #[serde(default)]
     pub maxdisp: Option<i64>,
-    /// `cpu`, `cuda`, `cuda:N` or `auto`.
+    /// `cpu`, `cuda`, `cuda:N` or `auto` (the default).
+    #[serde(default = "auto")]
     pub device: DeviceSpec,
     /// Seed of every random draw (data order, augmentation, sampling, initialisation).
+    #[serde(default)]
     pub seed: u64,
     /// libtorch intra-op threads (0 = its default).
     #[serde(default)]
     pub threads: usize,
-    /// Run folder: checkpoints, metrics, curves, disparity images.
+    /// Run folder: checkpoints, metrics, curves, disparity images (default `runs/train` under the
+    /// working directory).
+    #[serde(default = "default_out_dir")]
     pub out_dir: PathBuf,
     /// Step checkpoints kept per stage.
     #[serde(default = "three")]
     pub keep_last: usize,
-    /// Weights to start from (a `.safetensors` of this project, e.g. a pre-trained model); `""`
-    /// starts from the network's own initialisation (switching off an `init` of the defaults).
+    /// Weights to start from (a `.safetensors` of this project, e.g. a pre-trained model); unset
+    /// or `""` (switching off an `init` of an `extends`ed file): the network's own initialisation.
     #[serde(default)]
     pub init: Option<PathBuf>,
     /// Learning-rate multiplier of each parameter group (`[params]` of the network config).
@@ -236,17 +276,57 @@ pub struct TrainConfig {
     #[serde(default)]
     pub augment: AugmentConfig,
     /// Supervised pre-training.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "section")]
     pub pretrain: Option<StageConfig>,
     /// Self-supervised fine-tuning.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "section")]
     pub finetune: Option<StageConfig>,
     /// Validation.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "section")]
     pub eval: Option<EvalConfig>,
     /// Data parallelism (used when started by `smf train --nproc N` or torchrun-style variables).
     #[serde(default)]
     pub dist: smf_dist::DistOptions,
+    /// Which file set each path (for the errors naming a missing one); not part of the config.
+    #[serde(skip)]
+    pub origins: PathOrigins,
+}
+
+/// A section that may be switched off (`enabled = false`), and the keys it cannot do without.
+trait Section {
+    /// Keys without a default.
+    const REQUIRED: &'static [&'static str];
+}
+
+impl Section for StageConfig {
+    const REQUIRED: &'static [&'static str] = &["data", "steps", "batch_size", "crop", "schedule"];
+}
+
+impl Section for EvalConfig {
+    const REQUIRED: &'static [&'static str] = &["name", "data"];
+}
+
+/// `[pretrain]`, `[finetune]` or `[eval]`: a section with `enabled = false` needs none of its
+/// other keys (it is then absent); a complete one is kept, so that a file `extends`-ing it can
+/// switch it back on.
+fn section<'de, D: serde::Deserializer<'de>, T: Section + DeserializeOwned>(d: D) -> std::result::Result<Option<T>, D::Error> {
+    use serde::Deserialize;
+    let value = toml::Value::deserialize(d)?;
+    let off = value.get("enabled").and_then(toml::Value::as_bool) == Some(false);
+    if off && T::REQUIRED.iter().any(|k| value.get(k).is_none()) {
+        return Ok(None);
+    }
+    T::deserialize(value).map(Some).map_err(serde::de::Error::custom)
+}
+
+fn paper_model() -> String {
+    "sam_vit_l".into()
+}
+fn auto() -> DeviceSpec {
+    DeviceSpec::Auto
+}
+fn default_out_dir() -> PathBuf {
+    PathBuf::from("runs/train")
 }
 
 fn three() -> usize {
@@ -254,29 +334,6 @@ fn three() -> usize {
 }
 fn group_mults() -> Vec<f64> {
     vec![1.0, 1.0]
-}
-
-/// Merge `over` into `base`, table by table.
-fn merge(base: &mut toml::Value, over: toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot) if slot.is_table() && v.is_table() && k != "data" => merge(slot, v),
-                    _ => {
-                        b.insert(k, v);
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o,
-    }
-}
-
-fn parse_value(text: &str, origin: &Path) -> Result<toml::Value> {
-    text.parse::<toml::Table>()
-        .map(toml::Value::Table)
-        .map_err(|e| Error::Config { path: origin.to_path_buf(), message: e.to_string().trim_end().to_string() })
 }
 
 /// The most libtorch threads a config may ask for (more is refused as absurd).
@@ -298,42 +355,56 @@ pub fn capped_threads(requested: usize, cores: usize) -> (usize, Option<String>)
 }
 
 impl TrainConfig {
-    /// The embedded defaults as TOML text.
-    pub fn default_toml() -> &'static str {
-        DEFAULT_TOML
+    /// The serde defaults alone (the paper's recipe, no stage): what every key a file leaves out
+    /// takes.
+    pub fn paper_defaults() -> Result<Self> {
+        toml::Value::Table(toml::Table::new()).try_into().map_err(|e: toml::de::Error| Error::Config { path: "<defaults>".into(), message: e.to_string() })
     }
 
-    /// The defaults, with `user` (a TOML file) merged over them when given. A `data` table is
-    /// replaced whole (its fields depend on its `kind`).
+    /// The file `user` (with what it `extends`), or the embedded main job when `None`.
     pub fn load(user: Option<&Path>) -> Result<Self> {
-        let mut value = parse_value(DEFAULT_TOML, Path::new("<defaults>"))?;
-        let origin = match user {
-            Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-                merge(&mut value, parse_value(&text, path)?);
-                path.to_path_buf()
-            }
-            None => PathBuf::from("<defaults>"),
+        let (layered, origin) = match user {
+            Some(path) => (config_file::read(path)?, path.to_path_buf()),
+            None => (config_file::embedded_default()?, config_file::default_path()),
         };
-        let mut cfg: Self = value.try_into().map_err(|e: toml::de::Error| Error::Config { path: origin.clone(), message: e.to_string().trim_end().to_string() })?;
+        let config_error = |message: String| Error::Config { path: origin.clone(), message };
+        let mut cfg: Self = layered.value.try_into().map_err(|e: toml::de::Error| config_error(e.to_string().trim_end().to_string()))?;
         if cfg.init.as_deref().is_some_and(|p| p.as_os_str().is_empty()) {
             cfg.init = None;
         }
-        // the shipped weights (`init = "weights/..."`) are found from any working directory
-        if let Some(init) = cfg.init.as_deref().filter(|p| p.is_relative() && !p.exists()) {
-            let shipped = smf_core::workspace_root().join(init);
-            if shipped.exists() {
-                cfg.init = Some(shipped);
-            }
-        }
-        cfg.validate().map_err(|m| Error::Config { path: origin, message: m })?;
+        cfg.origins = layered.origins;
+        cfg.validate().map_err(config_error)?;
         Ok(cfg)
+    }
+
+    /// Every path an enabled part of the run reads that does not exist, one line each, naming the
+    /// key, the full path and the file that set it (`finetune.data.root = /abs/path: no such
+    /// directory (from mine.toml)`).
+    pub fn check_paths(&self) -> Result<()> {
+        let mut wanted: Vec<(String, PathBuf, bool)> = self.init.iter().map(|p| ("init".to_string(), p.clone(), false)).collect();
+        let stages = [("pretrain", &self.pretrain), ("finetune", &self.finetune)];
+        let data = stages.into_iter().filter_map(|(n, s)| s.as_ref().filter(|s| s.enabled).map(|s| (n, &s.data)));
+        let eval = self.eval.as_ref().filter(|e| e.enabled).map(|e| ("eval", &e.data));
+        for (section, spec) in data.chain(eval) {
+            wanted.extend(spec.paths().into_iter().map(|(key, path)| (format!("{section}.data.{key}"), path, true)));
+        }
+        let missing: Vec<String> = wanted.into_iter().filter(|(_, p, dir)| !if *dir { p.is_dir() } else { p.is_file() }).map(|(k, p, dir)| self.missing_line(&k, &p, dir)).collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        Err(Error::invalid("training config", format!("{} missing:\n  {}", if missing.len() == 1 { "a path is" } else { "paths are" }, missing.join("\n  "))))
+    }
+
+    fn missing_line(&self, key: &str, path: &Path, dir: bool) -> String {
+        let what = if path.exists() { if dir { "not a directory" } else { "not a file" } } else if dir { "no such directory" } else { "no such file" };
+        let from = self.origins.0.get(key).map_or_else(String::new, |f| format!(" (from {})", f.display()));
+        format!("{key} = {}: {what}{from}", path.display())
     }
 
     fn validate(&self) -> std::result::Result<(), String> {
         for (name, stage) in [("pretrain", &self.pretrain), ("finetune", &self.finetune)] {
             let Some(s) = stage else { continue };
-            s.schedule.validate().map_err(|e| format!("{name}.schedule: {e}"))?;
+            s.validate_cadences(name)?;
             if s.crop.iter().any(|c| *c == 0 || c % 32 != 0) {
                 return Err(format!("{name}.crop must be multiples of 32, got {:?}", s.crop));
             }
@@ -376,6 +447,7 @@ impl TrainConfig {
     /// Every classical-matcher job this run needs: the fine-tuning pairs' teacher maps and the
     /// evaluation set's reference maps, without duplicates (what `cargo xtask teacher` runs).
     pub fn teacher_jobs(&self) -> Result<Vec<crate::eval::TeacherJob>> {
+        self.check_paths()?;
         let mut jobs: Vec<crate::eval::TeacherJob> = Vec::new();
         let max = self.maxdisp.unwrap_or(192) as f64;
         for stage in [&self.pretrain, &self.finetune].into_iter().flatten().filter(|s| s.enabled) {
@@ -395,9 +467,7 @@ impl TrainConfig {
 
     /// The configuration as TOML (written into the run folder and into checkpoints).
     pub fn to_toml(&self) -> Result<String> {
-        let text = smf_core::config::to_toml(self)?;
-        // merged over the defaults again, an absent `init` would inherit the main job's
-        Ok(if self.init.is_none() { format!("init = \"\"\n{text}") } else { text })
+        smf_core::config::to_toml(self)
     }
 }
 
@@ -406,21 +476,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn defaults_parse_and_overrides_merge() {
+    fn a_file_extends_the_main_job_only_where_it_says_so() {
         let d = TrainConfig::load(None).unwrap();
         assert!(d.pretrain.is_some() && d.finetune.is_some() && d.eval.is_some());
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("mine.toml");
-        std::fs::write(&p, "seed = 42\n[finetune]\nsteps = 7\n[finetune.data]\nkind = \"folder\"\nroot = \"/pairs\"\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\nseed = 42\n[finetune]\nsteps = 7\n[finetune.data]\nkind = \"folder\"\nroot = \"/pairs\"\n").unwrap();
         let c = TrainConfig::load(Some(&p)).unwrap();
         assert_eq!(c.seed, 42);
-        let f = c.finetune.unwrap();
-        assert_eq!(f.steps, 7);
-        assert_eq!(f.batch_size, d.finetune.as_ref().unwrap().batch_size);
+        let f = c.finetune.as_ref().unwrap();
+        assert_eq!((f.steps, f.batch_size, f.batchnorm), (7, d.finetune.as_ref().unwrap().batch_size, BatchNormMode::Frozen));
         assert_eq!(f.data, DataSpec::Folder { root: "/pairs".into() });
-        // round trip
-        let text = d.to_toml().unwrap();
-        std::fs::write(&p, text).unwrap();
+        // without `extends`, the same keys stand alone over the paper's defaults
+        std::fs::write(&p, "seed = 42\n").unwrap();
+        let alone = TrainConfig::load(Some(&p)).unwrap();
+        assert_eq!((alone.model.as_str(), alone.optim.clip_grad_norm, alone.init.as_ref(), alone.finetune.as_ref()), ("sam_vit_l", 0.0, None, None));
+        assert_eq!(alone.losses, LossConfig::paper());
+        // the printed configuration loads back to itself from any folder
+        std::fs::write(&p, d.to_toml().unwrap()).unwrap();
         assert_eq!(TrainConfig::load(Some(&p)).unwrap(), d);
     }
 
@@ -431,28 +504,27 @@ mod tests {
         let d = TrainConfig::load(None).unwrap();
         assert_eq!(d.model, "dinov2_vit_s");
         let init = d.init.as_deref().expect("the shipped weights");
-        assert!(init.ends_with("weights/dinov2_vit_s_synthetic.safetensors") && init.is_file(), "{init:?}");
+        assert_eq!(init, smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors"));
+        assert!(init.is_file(), "{init:?}");
         assert!(!d.pretrain.as_ref().unwrap().enabled, "pre-training is the shipped weights' job");
         let f = d.finetune.as_ref().unwrap();
         assert_eq!(f.teacher.as_ref().map(|t| t.suffix.as_str()), Some(".sgbm.pfm"));
         assert!(f.occlusion_ramp() > 0 && f.crop.iter().all(|c| c % 32 == 0));
         assert_eq!(d.losses.smoothness.scale, smf_losses::DisparityScale::MeanNormalized);
-        assert!(d.losses.weights.teacher > 0.0);
+        assert_eq!((d.losses.weights.teacher, d.optim.clip_grad_norm), (10.0, 1.0));
         assert_eq!(f.batchnorm, BatchNormMode::Frozen, "batch-1 adaptation keeps the pre-training's statistics");
         let r = d.eval.as_ref().unwrap().reference.as_ref().unwrap();
         assert_eq!((r.method.as_str(), r.suffix.as_str()), ("opencv_sgbm", ".sgbm.pfm"));
-        // the config's data roots are relative to the workspace (where `cargo xtask train` runs)
-        let mut d = d.clone();
+        // the data roots resolve in the repository, whatever the working directory
         let moto = DataSpec::Middlebury { root: smf_core::workspace_root().join("data/motorcycle") };
-        d.finetune.as_mut().unwrap().data = moto.clone();
-        d.eval.as_mut().unwrap().data = moto;
+        assert_eq!((&f.data, &d.eval.as_ref().unwrap().data), (&moto, &moto));
         let jobs = d.teacher_jobs().unwrap();
         assert_eq!(jobs.len(), 1, "teacher and reference share Motorcycle's one SGBM map: {jobs:?}");
         assert_eq!((jobs[0].out.file_name().unwrap().to_str(), jobs[0].max_disp), (Some("im0.sgbm.pfm"), 68.0));
     }
 
-    /// The ablation rows' configs (docs/accuracy.md) parse over the main job's defaults and only
-    /// shorten it: same network, same start, same teacher and reference.
+    /// The ablation rows' configs (docs/accuracy.md) extend the main job and only shorten it:
+    /// same network, same start, same teacher and reference.
     #[test]
     fn every_ablation_config_parses_as_a_variant_of_the_main_job() {
         let d = TrainConfig::load(None).unwrap();
@@ -465,12 +537,14 @@ mod tests {
             assert_eq!((&cfg.model, &cfg.init, &cfg.eval), (&d.model, &d.init, &d.eval), "{name}");
             let (f, main) = (cfg.finetune.as_ref().unwrap(), d.finetune.as_ref().unwrap());
             assert!(f.steps <= main.steps && f.teacher == main.teacher, "{name}");
-            assert!(cfg.out_dir.starts_with("runs/ablation"), "{name}: writes over another run");
+            assert!(cfg.out_dir.starts_with(smf_core::workspace_root().join("runs/ablation")), "{name}: writes over another run");
             n += 1;
         }
         assert!(n >= 9, "{n} ablation configs");
     }
 
+    /// Every shipped training config is complete on its own or names what it extends; a later
+    /// pre-training stage starts from the previous stage's export.
     #[test]
     fn every_shipped_training_config_parses() {
         let dir = smf_core::workspace_root().join("configs/train");
@@ -480,30 +554,76 @@ mod tests {
             let cfg = TrainConfig::load(Some(&path)).unwrap_or_else(|e| panic!("{e}"));
             assert!(smf_stereo::StereoConfig::resolve(&cfg.model).is_ok(), "{}", path.display());
             n += 1;
-            // configs merged over the main job's defaults must switch off what they do not share
             let name = path.file_stem().unwrap().to_str().unwrap();
-            if name == "default" {
-                continue;
-            }
             if let Some(stage) = name.strip_suffix("_stage2").map(|_| 2).or_else(|| name.strip_suffix("_stage3").map(|_| 3)) {
-                // a later pre-training stage starts from the previous stage's export, never the shipped file
                 let init = cfg.init.as_deref().unwrap_or_else(|| panic!("{name}: no init"));
-                assert!(init.ends_with(&format!("runs/pretrain/stage{}.safetensors", stage - 1)), "{name}: {init:?}");
-            } else {
-                assert_eq!(cfg.init, None, "{name}: inherits the main job's init");
+                assert_eq!(init, smf_core::workspace_root().join(format!("runs/pretrain/stage{}.safetensors", stage - 1)), "{name}");
             }
-            assert!(cfg.pretrain.as_ref().unwrap().enabled, "{name}: pre-training inherited as disabled");
-            let reference = cfg.eval.as_ref().and_then(|e| e.reference.as_ref()).is_some_and(|r| r.enabled);
-            assert!(!reference, "{name}: inherits the Motorcycle SGBM reference");
-            let teacher = cfg.finetune.as_ref().filter(|f| f.enabled).and_then(|f| f.teacher.as_ref()).is_some_and(|t| t.enabled);
-            assert!(!teacher, "{name}: inherits the main job's teacher");
             if name == "sam_vit_l_kitti" {
                 let l = &cfg.losses;
-                assert_eq!((l.weights.smooth, l.weights.teacher, l.smoothness.scale), (10.0, 0.0, smf_losses::DisparityScale::Raw), "the paper's losses");
+                assert_eq!(l, &LossConfig::paper(), "the paper's losses");
+                assert_eq!((cfg.optim.clip_grad_norm, cfg.init.as_ref()), (0.0, None), "no clipping, no start");
+                assert!(cfg.finetune.as_ref().unwrap().teacher.is_none() && cfg.eval.as_ref().unwrap().reference.is_none());
                 assert_eq!(cfg.finetune.as_ref().unwrap().batchnorm, BatchNormMode::Batch, "the paper trains BatchNorm on batch statistics");
             }
         }
         assert!(n >= 3);
+    }
+
+    #[test]
+    fn a_missing_path_is_named_with_its_key_full_path_and_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let rig = dir.path().join("rig");
+        std::fs::create_dir_all(rig.join("pairs")).unwrap();
+        let p = rig.join("mine.toml");
+        std::fs::write(&p, "extends = \"default\"\ninit = \"w.safetensors\"\n[finetune.data]\nkind = \"folder\"\nroot = \"pairs\"\n[eval.data]\nkind = \"folder\"\nroot = \"val\"\n").unwrap();
+        let cfg = TrainConfig::load(Some(&p)).unwrap();
+        assert_eq!(cfg.finetune.as_ref().unwrap().data, DataSpec::Folder { root: rig.join("pairs") });
+        let err = cfg.check_paths().unwrap_err().to_string();
+        let want_eval = format!("eval.data.root = {}: no such directory (from {})", rig.join("val").display(), p.display());
+        let want_init = format!("init = {}: no such file (from {})", rig.join("w.safetensors").display(), p.display());
+        assert!(err.contains(&want_eval) && err.contains(&want_init) && !err.contains("finetune.data"), "{err}");
+        assert!(cfg.teacher_jobs().unwrap_err().to_string().contains(&want_eval));
+        // a path the main job names is reported as its
+        std::fs::write(&p, "extends = \"default\"\n[pretrain]\nenabled = true\n").unwrap();
+        let mut cfg = TrainConfig::load(Some(&p)).unwrap();
+        let Some(DataSpec::Synthetic(s)) = cfg.pretrain.as_mut().map(|s| &mut s.data) else { panic!("synthetic pre-training") };
+        s.textures = Some(rig.join("no_textures"));
+        let err = cfg.check_paths().unwrap_err().to_string();
+        assert!(err.contains(&format!("pretrain.data.textures = {}: no such directory (from {})", rig.join("no_textures").display(), config_file::default_path().display())), "{err}");
+    }
+
+    /// The main job writes its cadences as fractions: 64 steps resolve to the integers it always
+    /// ran with, and a 2000-step run extending it keeps their place in the run.
+    #[test]
+    fn the_main_jobs_cadences_are_fractions_of_its_steps() {
+        let cadences = |f: &StageConfig| (f.every().eval, f.every().checkpoint, f.occlusion_ramp(), f.schedule.milestone_steps(f.steps)[0].0);
+        let d = TrainConfig::load(None).unwrap();
+        let f = d.finetune.as_ref().unwrap();
+        assert_eq!((f.steps, cadences(f), f.every().log), (64, (32, 32, 40, 48), 2));
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("long.toml");
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nsteps = 2000\n").unwrap();
+        let long = TrainConfig::load(Some(&p)).unwrap();
+        assert_eq!(cadences(long.finetune.as_ref().unwrap()), (1000, 1000, 1250, 1500));
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\neval_every = 2.5\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("finetune.eval_every = 2.5") && err.contains("long.toml"), "{err}");
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nschedule = { lr = 1e-4, milestones = [[0.9, 1e-5], [0.5, 1e-6]] }\n").unwrap();
+        assert!(TrainConfig::load(Some(&p)).unwrap_err().to_string().contains("milestone steps must increase"));
+    }
+
+    /// A section switched off needs none of its other keys.
+    #[test]
+    fn a_disabled_section_may_be_incomplete() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("off.toml");
+        std::fs::write(&p, "model = \"tiny\"\n[finetune]\nenabled = false\n[eval]\nenabled = false\n").unwrap();
+        let c = TrainConfig::load(Some(&p)).unwrap();
+        assert_eq!((c.finetune, c.eval), (None, None));
+        std::fs::write(&p, "[finetune]\nenabled = true\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("missing field") && err.contains("off.toml"), "{err}");
     }
 
     /// §3.4: a stage without `occlusion_ramp_steps` still ramps α (it does not jump to the maximum
@@ -519,6 +639,7 @@ mod tests {
         assert_eq!((s.occlusion_progress(0), s.occlusion_progress(5), s.occlusion_progress(40)), (0.0, 0.25, 1.0));
         let s = stage("occlusion_ramp_steps = 50");
         assert_eq!((s.occlusion_ramp(), s.occlusion_progress(25)), (50, 0.5));
+        assert_eq!(stage("occlusion_ramp_steps = 0.3").occlusion_ramp(), 30);
         assert_eq!(stage("occlusion_ramp_steps = 0").occlusion_progress(0), 1.0);
         let mut s = stage("");
         s.schedule.milestones.clear();
@@ -529,16 +650,16 @@ mod tests {
     fn typos_and_bad_values_name_the_key_and_file() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("bad.toml");
-        std::fs::write(&p, "[finetune]\nstpes = 3\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nstpes = 3\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("stpes") && err.contains("bad.toml"), "{err}");
-        std::fs::write(&p, "[pretrain]\ncrop = [100, 256]\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[pretrain]\ncrop = [100, 256]\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("multiples of 32") && err.contains("bad.toml"), "{err}");
         std::fs::write(&p, "threads = 100000\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("threads = 100000") && err.contains("bad.toml"), "{err}");
-        std::fs::write(&p, "[pretrain]\nworkers = 100000\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[pretrain]\nworkers = 100000\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("pretrain.workers") && err.contains("bad.toml"), "{err}");
     }
@@ -547,10 +668,10 @@ mod tests {
     fn a_bf16_stage_needs_native_bf16_on_the_cpu_only() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("bf16.toml");
-        std::fs::write(&p, "[finetune]\nprecision = \"fp16\"\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nprecision = \"fp16\"\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("fp16") && err.contains("bf16.toml"), "{err}");
-        std::fs::write(&p, "[finetune]\nprecision = \"bf16\"\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nprecision = \"bf16\"\n").unwrap();
         let cfg = TrainConfig::load(Some(&p)).unwrap();
         assert!(cfg.pretrain.as_ref().is_none_or(|s| s.precision == Precision::Fp32), "fp32 is the default");
         assert!(cfg.to_toml().unwrap().contains("precision = \"bf16\""));

@@ -2,9 +2,11 @@
 //! §4.1), with a checkpointable AdamW, step schedules, atomic checkpoints and exact resume,
 //! JSONL metrics, PNG curves and periodic evaluation.
 
+pub mod cadence;
 pub mod checkpoint;
 pub mod config;
 pub mod config_changes;
+pub mod config_file;
 pub mod eval;
 pub mod log;
 pub mod network;

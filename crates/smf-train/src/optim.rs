@@ -22,7 +22,7 @@ pub struct AdamWConfig {
     /// Decoupled weight decay (scaled by the learning rate, as in PyTorch).
     #[serde(default = "default_wd")]
     pub weight_decay: f64,
-    /// Clip the global gradient L2 norm to this value (`0` disables clipping).
+    /// Clip the global gradient L2 norm to this value (`0`, the default: no clipping, as the paper).
     #[serde(default = "default_clip")]
     pub clip_grad_norm: f64,
 }
@@ -40,12 +40,12 @@ fn default_wd() -> f64 {
     1e-2
 }
 fn default_clip() -> f64 {
-    1.0
+    0.0
 }
 
 impl Default for AdamWConfig {
     fn default() -> Self {
-        Self { beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 1e-2, clip_grad_norm: 1.0 }
+        Self { beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 1e-2, clip_grad_norm: 0.0 }
     }
 }
 

@@ -109,6 +109,7 @@ impl Trainer {
             (_, dev) => dev,
         };
         cfg.check_precision(device, cpu)?;
+        cfg.check_paths()?;
         let cores = std::thread::available_parallelism().map_or(1, usize::from);
         let (threads, warning) = crate::config::capped_threads(cfg.threads, cores);
         if let Some(w) = warning {
@@ -391,14 +392,14 @@ impl Trainer {
     /// evaluation (and the best checkpoint) every `eval_every`; at the stage's last step
     /// [`Trainer::finish_stage`] does both.
     fn periodic(&mut self, stage: Stage, cfg: &StageConfig, run: &mut StageRun) -> Result<()> {
-        let step = run.state.step;
+        let (step, every) = (run.state.step, cfg.every());
         if step >= cfg.steps {
             return Ok(());
         }
-        if step % cfg.checkpoint_every.max(1) == 0 {
+        if step % every.checkpoint.max(1) == 0 {
             run.report.checkpoint = Some(self.save(&run.state, &run.opt, &run.queue, false)?);
         }
-        if cfg.eval_every > 0 && step % cfg.eval_every == 0 {
+        if every.eval > 0 && step % every.eval == 0 {
             run.bar.suspend(|| self.evaluate(stage, &mut run.state)).map(drop)?;
             if self.keeps_best() && run.state.best.is_some_and(|b| b.1 == step) {
                 self.save(&run.state, &run.opt, &run.queue, true)?;
@@ -438,7 +439,7 @@ impl Trainer {
         tch::manual_seed(step_seed as i64);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(step_seed ^ ((self.rank_and_world().0 as u64) << 56));
         let tb = batch.to_tensors(self.device)?;
-        let lr = cfg.schedule.lr_at(state.step);
+        let lr = cfg.schedule.lr_at(state.step, cfg.steps);
         opt.zero_grad();
         let mut record: HashMap<String, f64> = HashMap::from([("lr".to_string(), lr)]);
         if stage == Stage::Finetune {
@@ -488,7 +489,7 @@ impl Trainer {
     }
 
     fn log_step(&mut self, stage: Stage, cfg: &StageConfig, state: &RunState, record: &HashMap<String, f64>, it_s: f64) -> Result<()> {
-        if state.step % cfg.log_every.max(1) != 0 && state.step != cfg.steps {
+        if state.step % cfg.every().log.max(1) != 0 && state.step != cfg.steps {
             return Ok(());
         }
         let mut obj = serde_json::Map::new();

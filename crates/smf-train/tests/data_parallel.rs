@@ -11,7 +11,7 @@ use std::sync::Arc;
 fn config(out: &std::path::Path) -> TrainConfig {
     let synthetic = "kind = \"synthetic\"\nwidth = 160\nheight = 96\nmax_disparity = 30.0\nlength = 8\n";
     let text = format!(
-        "model = \"tiny\"\ninit = \"\"\ndevice = \"cpu\"\nseed = 3\nthreads = 1\nout_dir = \"{}\"\n\
+        "extends = \"default\"\nmodel = \"tiny\"\ninit = \"\"\ndevice = \"cpu\"\nseed = 3\nthreads = 1\nout_dir = \"{}\"\n\
          [pretrain]\nenabled = true\nsteps = 3\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\nschedule = {{ lr = 1e-3 }}\n[pretrain.data]\n{synthetic}\
          [finetune]\nsteps = 2\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\nschedule = {{ lr = 1e-4 }}\nteacher = {{ enabled = false }}\n[finetune.data]\n{synthetic}\
          [eval]\nenabled = false\nname = \"none\"\n[eval.data]\n{synthetic}\n[dist]\ntimeout_s = 120\n",

@@ -85,8 +85,8 @@ fn the_paper_config_has_the_papers_data_crops_batch_schedule_and_losses() {
     assert_eq!(subsets, vec![(Subset::FlyingThings3D, Some(Ft3dSplit::Train)), (Subset::Monkaa, None), (Subset::Driving, None)]);
     assert_eq!((pre.batch_size, pre.crop), (BATCH, [320, 640]));
     assert_eq!(pre.steps, steps(10 + 5, SCENEFLOW_PAIRS));
-    assert_eq!((pre.schedule.lr, pre.schedule.milestones.clone()), (1e-3, vec![(steps(10, SCENEFLOW_PAIRS), 1e-4)]));
-    assert_eq!(pre.schedule.warmup_steps, 0);
+    assert_eq!((pre.schedule.lr, pre.schedule.milestone_steps(pre.steps)), (1e-3, vec![(steps(10, SCENEFLOW_PAIRS), 1e-4)]));
+    assert_eq!(pre.schedule.warmup_steps.of(pre.steps), 0);
 
     // fine-tuning: KITTI 2012 + 2015 training mixed, 320×832, 40 epochs at 1e-4 then 160 at 1e-5
     let fine = cfg.finetune.as_ref().expect("[finetune]");
@@ -97,7 +97,7 @@ fn the_paper_config_has_the_papers_data_crops_batch_schedule_and_losses() {
     );
     assert_eq!((fine.batch_size, fine.crop), (BATCH, [320, 832]));
     assert_eq!(fine.steps, steps(40 + 160, KITTI_MIXED_PAIRS));
-    assert_eq!((fine.schedule.lr, fine.schedule.milestones.clone()), (1e-4, vec![(steps(40, KITTI_MIXED_PAIRS), 1e-5)]));
+    assert_eq!((fine.schedule.lr, fine.schedule.milestone_steps(fine.steps)), (1e-4, vec![(steps(40, KITTI_MIXED_PAIRS), 1e-5)]));
     assert_eq!(fine.occlusion_ramp(), steps(40, KITTI_MIXED_PAIRS), "α ramps over the first learning-rate phase");
 
     // §3.3–3.5

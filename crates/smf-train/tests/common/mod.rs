@@ -9,6 +9,7 @@ pub fn config_with(dir: &std::path::Path, out: &str, edit: impl Fn(String) -> St
     assert!(motorcycle.join("im0.png").is_file(), "run `cargo xtask data` first");
     let text = format!(
         r#"
+extends = "default"
 model = "tiny"
 init = ""
 device = "cpu"
@@ -35,7 +36,7 @@ batch_size = 1
 crop = [64, 128]
 checkpoint_every = 2
 occlusion_ramp_steps = 2
-schedule = {{ lr = 1e-4 }}
+schedule = {{ lr = 1e-4, milestones = [] }}
 teacher = {{ enabled = false }}
 [finetune.data]
 kind = "middlebury"
