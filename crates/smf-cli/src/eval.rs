@@ -10,6 +10,7 @@ use crate::pairs;
 use anyhow::{bail, Context, Result};
 use smf_data::metrics::{booster, evaluate_map, kitti, EvalOptions, KittiMetrics, Metrics};
 use smf_data::{DisparityMap, StereoSample};
+use smf_stereo::MapRequest;
 use std::fmt::Write as _;
 
 /// One column of a benchmark table.
@@ -221,7 +222,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         };
         model::check_input(&predictor, &model_args, &s.name, &s.left)?;
         let (w, h) = (s.left.width, s.left.height);
-        let (pred, _) = model::guard(&s.name, w, h, || model::predict(&predictor, &s.left, &s.right, false))?;
+        let hints = a.classical.for_pair(ds.as_ref(), i, w, h)?;
+        let want = MapRequest { fill_occlusions: a.classical.fill_occlusions, ..MapRequest::default() };
+        let (pred, _, _) = model::guard(&s.name, w, h, || model::predict_maps(&predictor, &s.left, &s.right, want, hints.as_ref()))?;
         if let Some(dir) = &a.save {
             let path = dir.join(format!("{}.pfm", s.name));
             smf_data::formats::write_disparity(&path, &pred).with_context(|| format!("writing {}", path.display()))?;
@@ -240,7 +243,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let cfg = predictor.config();
     let max = predictor.max_disparity().unwrap_or(cfg.cost.maxdisp as f64);
-    print!("{}", table(&format!("{} ({n} images, {}, max disparity {max})", ds.name(), cfg.name), protocol, &total));
+    let aids = a.classical.describe();
+    print!("{}", table(&format!("{} ({n} images, {}, max disparity {max}{aids})", ds.name(), cfg.name), protocol, &total));
     Ok(())
 }
 

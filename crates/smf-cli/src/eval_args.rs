@@ -48,6 +48,9 @@ pub struct EvalArgs {
     /// The network.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Classical aids (off by default: the paper's network alone).
+    #[command(flatten)]
+    pub classical: crate::classical::ClassicalArgs,
 }
 
 impl EvalArgs {

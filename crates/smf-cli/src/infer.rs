@@ -109,6 +109,9 @@ pub struct InferArgs {
     /// The network.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// Classical aids (off by default: the paper's network alone).
+    #[command(flatten)]
+    pub classical: crate::classical::ClassicalArgs,
 }
 
 fn unit_interval(v: &str) -> std::result::Result<f64, String> {
@@ -287,10 +290,10 @@ fn check_sample(a: &InferArgs, t: &Targets, s: &StereoSample) -> Result<()> {
 }
 
 /// The pair's left disparity, right disparity (when asked for) and confidence (when asked for).
-fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
+fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample, hints: Option<&smf_stereo::Hints>) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
     let confidence = t.confidence.is_some() || a.min_confidence.is_some();
-    let want = MapRequest { right: t.right.is_some(), confidence, left_right: a.confidence_lr };
-    model::guard(&s.name, s.left.width, s.left.height, || model::predict_maps(p, &s.left, &s.right, want))
+    let want = MapRequest { right: t.right.is_some(), confidence, left_right: a.confidence_lr, fill_occlusions: a.classical.fill_occlusions };
+    model::guard(&s.name, s.left.width, s.left.height, || model::predict_maps(p, &s.left, &s.right, want, hints))
 }
 
 /// One predicted pair on its way to the writer thread.
@@ -384,11 +387,12 @@ fn stream(a: &InferArgs, t: &Targets, p: &Predictor, ds: &dyn Dataset, first: St
             }
         });
         let writer = scope.spawn(move || -> Result<()> { out_rx.iter().try_for_each(|r| write_outputs(a, t, r)) });
-        for s in std::iter::once(Ok(first)).chain(in_rx.iter()) {
+        for (i, s) in std::iter::once(Ok(first)).chain(in_rx.iter()).enumerate() {
             let s = s?;
             prepare(a, t, p, &s)?;
+            let hints = a.classical.for_pair(ds, i, s.left.width, s.left.height)?;
             let t0 = std::time::Instant::now();
-            let (disp, right, conf) = predict_sample(a, t, p, &s)?;
+            let (disp, right, conf) = predict_sample(a, t, p, &s, hints.as_ref())?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             stats.network_ms.push(ms);
             bar.suspend(|| eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, ms / 1e3));

@@ -44,6 +44,9 @@ pub fn summary(n: usize, m: &LabelFreeMetrics) -> String {
 
 /// Run `smf eval --label-free`.
 pub fn run(a: &EvalArgs) -> Result<()> {
+    if a.classical.fill_occlusions || a.classical.hints.is_some() {
+        anyhow::bail!("--label-free scores the network's own left and right views; --fill-occlusions and --hints change the left view only (leave them out)");
+    }
     let (ds, model_args) = pairs_of(a)?;
     if ds.len() == 0 {
         anyhow::bail!("{}: no pairs to evaluate", ds.name());

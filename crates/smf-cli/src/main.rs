@@ -15,6 +15,7 @@
 //! smf export --checkpoint C --format torchscript --height 512 --width 768 --out smformer.pt
 //! ```
 
+mod classical;
 mod convert;
 mod depth;
 mod eval;

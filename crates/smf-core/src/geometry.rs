@@ -1,7 +1,8 @@
 //! Stereo geometry every layer shares (disparity positive, left reference, `x_right = x_left − d`):
 //! the right-view disparity by the flip trick `D_R = flip(f(flip(I_R), flip(I_L)))`, never by
 //! negating, and the left-right error `|d_l − d_r(x − d_l)|` behind M_v (paper §3.4), the
-//! label-free consistency numbers and the predictor's left-right confidence.
+//! label-free consistency numbers and the predictor's left-right confidence; the KITTI devkit's
+//! background interpolation of holes, and with it the occlusion fill of a dense prediction.
 
 use crate::{warp_right_to_left, Error, Result};
 use tch::Tensor;
@@ -41,6 +42,82 @@ pub fn left_right_error(d_left: &Tensor, d_right: &Tensor) -> Result<(Tensor, Te
     Ok(((d_l - d_r_at_l).f_abs()?, in_view))
 }
 
+/// The KITTI devkit's hole filling for sparse submissions (`interpolateBackground` in its
+/// `io_disp.h`), in place; missing = not finite. Each run of missing pixels in a row between two
+/// predictions takes the smaller (background) of the two; a run at either end of a row takes the
+/// one prediction beside it. A row with no prediction at all is then filled column by column, but
+/// only from above the first or below the last row a column has a value in (the devkit
+/// extrapolates columns, it does not interpolate them): between two rows with values it stays
+/// missing, as in the devkit, and dense evaluation counts it as an error.
+pub fn interpolate_background(pred: &mut [f32], width: usize, height: usize) -> Result<()> {
+    if pred.len() != width * height {
+        return Err(Error::invalid("map to fill", format!("has {} pixels, {width}x{height} has {}", pred.len(), width * height)));
+    }
+    for row in pred.chunks_exact_mut(width) {
+        fill_row(row);
+    }
+    for x in 0..width {
+        let mut col: Vec<f32> = (0..height).map(|y| pred[y * width + x]).collect();
+        extrapolate_ends(&mut col);
+        for (y, v) in col.into_iter().enumerate() {
+            pred[y * width + x] = v;
+        }
+    }
+    Ok(())
+}
+
+fn fill_row(row: &mut [f32]) {
+    let mut run = 0;
+    for u in 0..row.len() {
+        if !row[u].is_finite() {
+            run += 1;
+            continue;
+        }
+        if run > 0 && u > run {
+            let fill = row[u - run - 1].min(row[u]);
+            row[u - run..u].iter_mut().for_each(|v| *v = fill);
+        }
+        run = 0;
+    }
+    extrapolate_ends(row);
+}
+
+/// Copy the first / last finite value over the missing values before / after it.
+fn extrapolate_ends(v: &mut [f32]) {
+    if let Some(first) = v.iter().position(|x| x.is_finite()) {
+        let f = v[first];
+        v[..first].iter_mut().for_each(|x| *x = f);
+        let last = v.iter().rposition(|x| x.is_finite()).expect("one is finite");
+        let l = v[last];
+        v[last + 1..].iter_mut().for_each(|x| *x = l);
+    }
+}
+
+/// The left-view disparity `d_left` `[B, (1,) H, W]` with every pixel that fails the left-right
+/// check against `d_right` (error above `tolerance` px, or a match outside the right view) replaced
+/// by the KITTI devkit's background interpolation ([`interpolate_background`]) of the pixels that
+/// pass it — the classical treatment of occlusions, whose disparity is the background's (as in
+/// MC-CNN's post-processing, Žbontar & LeCun 2016). A pixel the interpolation cannot reach keeps
+/// its prediction. Returns `[B, H, W]` on `d_left`'s device, and the share of pixels replaced.
+pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64) -> Result<(Tensor, f64)> {
+    let (e, in_view) = left_right_error(d_left, d_right)?;
+    let keep = e.f_le(tolerance)?.f_logical_and(&in_view.f_gt(0.5)?)?.f_squeeze_dim(1)?.to_device(tch::Device::Cpu);
+    let d = with_channel("left disparity", d_left)?.f_squeeze_dim(1)?.f_to_kind(tch::Kind::Float)?.to_device(tch::Device::Cpu);
+    let s = d.size();
+    let (b, h, w) = (s[0], s[1] as usize, s[2] as usize);
+    let (mut out, mut replaced) = (Vec::with_capacity(b as usize * h * w), 0usize);
+    for i in 0..b {
+        let pred = Vec::<f32>::try_from(d.get(i).flatten(0, -1))?;
+        let ok = Vec::<bool>::try_from(keep.get(i).flatten(0, -1))?;
+        let mut holes: Vec<f32> = pred.iter().zip(&ok).map(|(v, k)| if *k { *v } else { f32::NAN }).collect();
+        interpolate_background(&mut holes, w, h)?;
+        replaced += ok.iter().filter(|k| !**k).count();
+        out.extend(holes.iter().zip(&pred).map(|(f, p)| if f.is_finite() { *f } else { *p }));
+    }
+    let filled = Tensor::f_from_slice(&out)?.f_view([b, h as i64, w as i64])?.f_to_device(d_left.device())?;
+    Ok((filled, replaced as f64 / out.len().max(1) as f64))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -59,5 +136,21 @@ mod tests {
         assert_eq!(Vec::<f32>::try_from(in_view.flatten(0, -1).narrow(0, 0, 5)).unwrap(), [0., 0., 1., 1., 1.]);
         assert!((e * &in_view - in_view * 0.5).abs().max().double_value(&[]) < 1e-6);
         assert!(left_right_error(&d.view([10]), &d).is_err());
+    }
+
+    #[test]
+    fn occluded_pixels_take_the_background_beside_them() {
+        // one row against a right view at 2 px everywhere: columns 0, 1 match outside the right
+        // view (x − 2 < 0), columns 6, 7 (5 px) are 3 px off it; 5 and 8 pass (0.5 and 1 px off)
+        let dl = Tensor::from_slice(&[2f32, 2., 2., 2., 2., 2.5, 5., 5., 3., 2., 2., 2.]).view([1, 1, 12]);
+        let dr = Tensor::full([1, 1, 12], 2.0, (tch::Kind::Float, tch::Device::Cpu));
+        let (f, share) = occlusion_fill(&dl, &dr, 1.0).unwrap();
+        let f = Vec::<f32>::try_from(f.flatten(0, -1)).unwrap();
+        // the row's start takes the first value that passes; 6, 7 the smaller neighbour, min(2.5, 3)
+        assert_eq!(f, [2., 2., 2., 2., 2., 2.5, 2.5, 2.5, 3., 2., 2., 2.]);
+        assert!((share - 4.0 / 12.0).abs() < 1e-9);
+        // a row where nothing passes keeps the prediction
+        let (f, _) = occlusion_fill(&dl, &(&dl + 5.0), 1.0).unwrap();
+        assert_eq!(Vec::<f32>::try_from(f.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(dl.flatten(0, -1)).unwrap());
     }
 }

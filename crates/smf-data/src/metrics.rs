@@ -237,28 +237,6 @@ pub fn booster(pred: &[f32], gt: &DisparityMap, material: &[u8]) -> Result<Boost
     })
 }
 
-/// The KITTI devkit's hole filling for sparse submissions (`interpolateBackground` in its
-/// `io_disp.h`), in place; missing = not finite. Each run of missing pixels in a row between two
-/// predictions takes the smaller (background) of the two; a run at either end of a row takes the
-/// one prediction beside it. A row with no prediction at all is then filled column by column, but
-/// only from above the first or below the last row a column has a value in (the devkit
-/// extrapolates columns, it does not interpolate them): between two rows with values it stays
-/// missing, as in the devkit, and dense evaluation counts it as an error.
-pub fn interpolate_background(pred: &mut [f32], width: usize, height: usize) -> Result<()> {
-    check_len("prediction", pred.len(), width * height)?;
-    for row in pred.chunks_exact_mut(width) {
-        fill_row(row);
-    }
-    for x in 0..width {
-        let mut col: Vec<f32> = (0..height).map(|y| pred[y * width + x]).collect();
-        extrapolate_ends(&mut col);
-        for (y, v) in col.into_iter().enumerate() {
-            pred[y * width + x] = v;
-        }
-    }
-    Ok(())
-}
-
 /// The pixels within `radius` px (Chebyshev distance: a `(2·radius + 1)²` square) of a depth edge
 /// of `gt`, row-major: an edge is a pair of horizontal or vertical neighbours, both with valid
 /// ground truth, whose disparities differ by more than `jump` px (both pixels of the pair are on
@@ -294,39 +272,14 @@ fn dilate(m: &[bool], w: usize, h: usize, radius: usize, horizontal: bool) -> Ve
     out
 }
 
+pub use smf_core::geometry::interpolate_background;
+
 /// `map` with its holes (pixels not `valid`, or not finite) filled by [`interpolate_background`]:
 /// a sparse method's map made dense the way the KITTI devkit scores a sparse submission.
 pub fn filled(map: &DisparityMap) -> Result<DisparityMap> {
     let mut data: Vec<f32> = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok { *d } else { f32::NAN }).collect();
     interpolate_background(&mut data, map.width, map.height)?;
     Ok(DisparityMap::from_values(map.width, map.height, data))
-}
-
-fn fill_row(row: &mut [f32]) {
-    let mut run = 0;
-    for u in 0..row.len() {
-        if !row[u].is_finite() {
-            run += 1;
-            continue;
-        }
-        if run > 0 && u > run {
-            let fill = row[u - run - 1].min(row[u]);
-            row[u - run..u].iter_mut().for_each(|v| *v = fill);
-        }
-        run = 0;
-    }
-    extrapolate_ends(row);
-}
-
-/// Copy the first / last finite value over the missing values before / after it.
-fn extrapolate_ends(v: &mut [f32]) {
-    if let Some(first) = v.iter().position(|x| x.is_finite()) {
-        let f = v[first];
-        v[..first].iter_mut().for_each(|x| *x = f);
-        let last = v.iter().rposition(|x| x.is_finite()).expect("one is finite");
-        let l = v[last];
-        v[last + 1..].iter_mut().for_each(|x| *x = l);
-    }
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! the network without autograd, crop back.
 
 use crate::config::StereoConfig;
+use crate::guidance::Hints;
 use crate::model::SmFormer;
 use smf_core::{imagenet_normalize, pad_to_multiple, PadMode, Result};
 use tch::Tensor;
@@ -16,11 +17,18 @@ pub fn infer(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<Tensor> 
 
 /// [`infer`], also returning the final stage's uncertainty ([`crate::StereoOutput::uncertainty`], px).
 pub fn infer_with_uncertainty(model: &SmFormer, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+    infer_guided(model, left, right, None)
+}
+
+/// [`infer_with_uncertainty`] with the cost volumes modulated by `hints` of the pair's size
+/// ([`crate::guidance`]); the padding carries no hint.
+pub fn infer_guided(model: &SmFormer, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
     tch::no_grad(|| {
         let prep = |x: &Tensor| pad_to_multiple(&imagenet_normalize(x), StereoConfig::INPUT_MULTIPLE, PadMode::Zero);
         let (l, pad) = prep(left)?;
         let (r, _) = prep(right)?;
-        let out = model.forward_t(&l, &r, false)?;
+        let hints = hints.map(|h| h.map(|t| Ok(pad_to_multiple(t, StereoConfig::INPUT_MULTIPLE, PadMode::Zero)?.0))).transpose()?;
+        let out = model.forward_guided(&l, &r, false, false, hints.as_ref())?;
         Ok((pad.unpad(&out.disparity), pad.unpad(&out.uncertainty)))
     })
 }

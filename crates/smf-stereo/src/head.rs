@@ -6,6 +6,7 @@
 
 use crate::config::CostConfig;
 use crate::features::FeaturePyramid;
+use crate::guidance::Hints;
 use crate::hourglass::{Hourglass, HourglassUp};
 use crate::layers::{channels_last_3d, Classifier, DoubleConv3d};
 use crate::output::StereoOutput;
@@ -168,22 +169,31 @@ impl CostHead {
         }
     }
 
-    /// The fixed-range volume of level `i` (2 = 1/8, 3 = 1/16, 4 = 1/32) over `maxdisp / 2^(i+1)` disparities.
-    fn fused_volume(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize) -> Result<Tensor> {
+    /// The fixed-range volume of level `i` (2 = 1/8, 3 = 1/16, 4 = 1/32) over `maxdisp / 2^(i+1)`
+    /// disparities, modulated by `hints` when given.
+    fn fused_volume(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize, hints: Option<&Hints>) -> Result<Tensor> {
         let depth = self.cfg.maxdisp >> (i + 1);
         let vol = fp32(Island::Volumes, fl.gwc[i].device(), |f| -> Result<Tensor> {
             let gwc = gwc_volume(&f.cast(&fl.gwc[i]), &f.cast(&fr.gwc[i]), depth, self.cfg.num_groups)?;
-            Ok(Tensor::cat(&[gwc, concat_volume(&f.cast(&fl.concat[i]), &f.cast(&fr.concat[i]), depth)?], 1))
+            let vol = Tensor::cat(&[gwc, concat_volume(&f.cast(&fl.concat[i]), &f.cast(&fr.concat[i]), depth)?], 1);
+            match hints {
+                Some(h) => Ok(vol * h.range_weights(depth, 1 << (i + 1))?),
+                None => Ok(vol),
+            }
         })?;
         Ok(self.layout(vol))
     }
 
     /// The cascade's volume at `samples` from pyramid level `i`, in float32 under autocast
-    /// ([`Island::Volumes`]).
-    fn warped(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize, samples: &Tensor, groups: i64) -> Result<Tensor> {
+    /// ([`Island::Volumes`]); with `hints`, its feature channels (not the hypothesis channel) are
+    /// modulated.
+    fn warped(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, i: usize, samples: &Tensor, groups: i64, hints: Option<&Hints>) -> Result<Tensor> {
         fp32(Island::Volumes, samples.device(), |f| {
             let c = |t: &Tensor| f.cast(t);
-            warped_volume((&c(&fl.gwc[i]), &c(&fr.gwc[i])), (&c(&fl.concat[i]), &c(&fr.concat[i])), &c(samples), groups)
+            let vol = warped_volume((&c(&fl.gwc[i]), &c(&fr.gwc[i])), (&c(&fl.concat[i]), &c(&fr.concat[i])), &c(samples), groups)?;
+            let Some(h) = hints else { return Ok(vol) };
+            let n = vol.size()[1] - 1;
+            Ok(Tensor::f_cat(&[vol.narrow(1, 0, n) * h.weights(&c(samples), 1 << (i + 1))?, vol.narrow(1, n, 1)], 1)?)
         })
     }
 
@@ -197,6 +207,12 @@ impl CostHead {
     /// the final disparity (the augmented branch, the right view) skip the two full-range soft-argmax
     /// maps and the cascade's extra classifiers.
     pub fn forward_maps(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool, maps: bool) -> Result<StereoOutput> {
+        self.forward_guided(fl, fr, size, train, maps, None)
+    }
+
+    /// [`CostHead::forward_maps`] with every cost volume modulated by disparity `hints` at the
+    /// input's size ([`crate::guidance`]; `None`: the paper's network).
+    pub fn forward_guided(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool, maps: bool, hints: Option<&Hints>) -> Result<StereoOutput> {
         self.check(fl, fr, size)?;
         let [h, w] = size;
         let residual = |pre: &DoubleConv3d, res: &DoubleConv3d, v: Tensor| {
@@ -206,7 +222,7 @@ impl CostHead {
         };
         let volume = |i: usize, name: &'static str| {
             let _s = span(name);
-            self.fused_volume(fl, fr, i)
+            self.fused_volume(fl, fr, i, hints)
         };
         let cost0_4 = residual(&self.dres0, &self.dres1, volume(2, "head.volume_1/8")?);
         let cost0_5 = residual(&self.dres0_5, &self.dres1_5, volume(3, "head.volume_1/16")?);
@@ -228,7 +244,7 @@ impl CostHead {
         let samples_s3 = sample(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2);
         let vol3 = {
             let _s = span("head.volume_1/4 (warped)");
-            self.warped(fl, fr, 1, &samples_s3, self.cfg.num_groups)?
+            self.warped(fl, fr, 1, &samples_s3, self.cfg.num_groups, hints)?
         };
         let s3 = {
             let _s = span("head.hourglasses_1/4");
@@ -244,7 +260,7 @@ impl CostHead {
         let samples_s2 = sample(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
         let vol2 = {
             let _s = span("head.volume_1/2 (warped)");
-            self.warped(fl, fr, 0, &samples_s2, self.cfg.num_groups / 2)?
+            self.warped(fl, fr, 0, &samples_s2, self.cfg.num_groups / 2, hints)?
         };
         let s2 = {
             let _s = span("head.hourglasses_1/2");

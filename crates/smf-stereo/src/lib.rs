@@ -33,6 +33,7 @@ pub mod config;
 pub mod export;
 pub mod features;
 pub mod forward;
+pub mod guidance;
 pub mod head;
 pub mod hourglass;
 pub mod layers;
@@ -48,6 +49,7 @@ pub mod volume;
 
 pub use config::{BackboneConfig, CostConfig, FeatureConfig, FeatureKind, MlaConfig, ParamGroup, ParamsConfig, StereoConfig};
 pub use features::{FeatureNet, FeaturePyramid};
+pub use guidance::{GuidanceConfig, Hints};
 pub use head::CostHead;
 pub use model::SmFormer;
 pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};

@@ -152,6 +152,12 @@ impl SmFormer {
     /// [`SmFormer::forward_t`] with BatchNorm's mode (`train`) and the nine training maps (`maps`)
     /// chosen apart (see [`CostHead::forward_maps`]).
     pub fn forward_maps(&self, left: &Tensor, right: &Tensor, train: bool, maps: bool) -> Result<StereoOutput> {
+        self.forward_guided(left, right, train, maps, None)
+    }
+
+    /// [`SmFormer::forward_maps`] with the cost volumes modulated by disparity `hints` of the
+    /// pair's size ([`crate::guidance`]; `None`: the paper's network).
+    pub fn forward_guided(&self, left: &Tensor, right: &Tensor, train: bool, maps: bool, hints: Option<&crate::guidance::Hints>) -> Result<StereoOutput> {
         Self::check_pair(left, right)?;
         let vfm = {
             let _s = smf_core::profile::span("encoder (VFM)");
@@ -163,7 +169,7 @@ impl SmFormer {
         };
         let (fl, fr) = self.features(left, right, vl, vr, train)?;
         let s = left.size();
-        self.head.forward_maps(&fl, &fr, [s[2], s[3]], train, maps)
+        self.head.forward_guided(&fl, &fr, [s[2], s[3]], train, maps, hints)
     }
 
     /// The backbone's maps for both views, computed in one pass on `cat([left, right])` and split

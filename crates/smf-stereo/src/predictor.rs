@@ -5,7 +5,8 @@
 
 use crate::model::SmFormer;
 use crate::config::StereoConfig;
-use crate::forward::infer_with_uncertainty;
+use crate::forward::infer_guided;
+use crate::guidance::Hints;
 use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
 use smf_core::geometry::{left_right_error, right_view};
 use smf_core::{Error, Result};
@@ -122,7 +123,15 @@ pub struct MapRequest {
     pub confidence: bool,
     /// With `confidence`: also from the left-right disagreement (the second pass).
     pub left_right: bool,
+    /// Replace the left-view pixels that fail the left-right check (1 px, the second pass) by
+    /// the background beside them ([`smf_core::geometry::occlusion_fill`]); the confidence stays
+    /// the network's own.
+    pub fill_occlusions: bool,
 }
+
+/// The left-right tolerance of [`MapRequest::fill_occlusions`] (px): OpenCV SGBM's
+/// `disp12MaxDiff = 1`, the check of the classical teacher (scripts/sgbm.py).
+pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
 
 /// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
 #[derive(Debug)]
@@ -196,10 +205,10 @@ impl Predictor {
     }
 
     /// One eval-mode pass at the network's size, in strips when asked.
-    fn pass(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+    fn pass(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
         match self.strip_rows {
-            Some(rows) => crate::strips::infer_in_strips(&self.model, left, right, rows),
-            None => infer_with_uncertainty(&self.model, left, right),
+            Some(rows) => crate::strips::infer_in_strips(&self.model, left, right, rows, hints),
+            None => infer_guided(&self.model, left, right, hints),
         }
     }
 
@@ -348,15 +357,32 @@ impl Predictor {
     }
 
     /// Every map `want` asks for from at most two passes: the pair (the left-view disparity and
-    /// its uncertainty) and, when the right view or the left-right confidence is asked for, the
-    /// flipped pair (the right view, [`right_view`]).
+    /// its uncertainty) and, when the right view, the left-right confidence or the occlusion fill
+    /// is asked for, the flipped pair (the right view, [`right_view`]).
     pub fn predict_maps(&self, left: &Tensor, right: &Tensor, want: MapRequest) -> Result<Maps> {
+        self.predict_maps_guided(left, right, want, None)
+    }
+
+    /// [`Predictor::predict_maps`] with the left view's pass guided by disparity `hints` of the
+    /// pair's size ([`crate::guidance`]: e.g. SGBM's left-right-checked map). The right view's pass
+    /// (the flipped pair) runs without them: the hints are the left view's.
+    pub fn predict_maps_guided(&self, left: &Tensor, right: &Tensor, want: MapRequest, hints: Option<&Hints>) -> Result<Maps> {
         let (l, r) = as_pair(left, right)?;
-        let (dl, sigma) = self.run_full(&l, &r)?;
+        if let Some(h) = hints {
+            let (hs, ls) = (h.disparity().size(), l.size());
+            if hs[0] != ls[0] || hs[2..] != ls[2..] {
+                return Err(Error::shape("disparity hints", format!("[{}, 1, {}, {}] like the pair", ls[0], ls[2], ls[3]), hs));
+            }
+        }
+        let (dl, sigma) = self.run_guided(&l, &r, hints)?;
         let lr = want.confidence && want.left_right;
-        let dr = if want.right || lr { Some(self.right_pass(&l, &r)?) } else { None };
+        let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
-        Ok(Maps { left: dl, right: dr.filter(|_| want.right), confidence })
+        let left = match (&dr, want.fill_occlusions) {
+            (Some(dr), true) => smf_core::geometry::occlusion_fill(&dl, dr, OCCLUSION_TOLERANCE_PX)?.0,
+            _ => dl,
+        };
+        Ok(Maps { left, right: dr.filter(|_| want.right), confidence })
     }
 
     /// The right-view disparity of a checked pair, by the flip trick.
@@ -371,15 +397,20 @@ impl Predictor {
     /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's
     /// autocast and scale.
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+        self.run_guided(left, right, None)
+    }
+
+    /// [`Predictor::run_full`] with `hints` of the pair's size.
+    fn run_guided(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
         let s = left.size();
         self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
-        let (d, sigma) = smf_core::autocast::maybe(self.device(), self.autocast, || self.run_scaled(left, right))?;
+        let (d, sigma) = smf_core::autocast::maybe(self.device(), self.autocast, || self.run_scaled(left, right, hints))?;
         Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))
     }
 
     /// [`Predictor::run_resized`], clamped to the maximum disparity.
-    fn run_scaled(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (d, sigma) = self.run_resized(left, right)?;
+    fn run_scaled(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
+        let (d, sigma) = self.run_resized(left, right, hints)?;
         match self.max_disparity {
             Some(m) => Ok((d.f_clamp_max(m)?, sigma)),
             None => Ok((d, sigma)),
@@ -387,16 +418,18 @@ impl Predictor {
     }
 
     /// The pass at the predictor's scale, brought back to the input's size.
-    fn run_resized(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
+    fn run_resized(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
+        let hints = hints.map(|h| h.map(|t| Ok(t.f_to_device(self.device())?))).transpose()?;
         if self.scale == 1.0 {
-            return self.pass(&l, &r);
+            return self.pass(&l, &r, hints.as_ref());
         }
         let s = l.size();
         let (h, w) = self.network_size(s[2] as usize, s[3] as usize);
         let small = [h as i64, w as i64];
         let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
-        let (d, sigma) = self.pass(&down(&l)?, &down(&r)?)?;
+        let hints = hints.map(|g| g.resized(small)).transpose()?;
+        let (d, sigma) = self.pass(&down(&l)?, &down(&r)?, hints.as_ref())?;
         // back to full size; disparities (and their spread) grow by the exact width ratio
         let up = |t: &Tensor| -> Result<Tensor> { Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)) };
         Ok((up(&d)?, up(&sigma)?))

@@ -6,7 +6,8 @@
 //! aggregation's receptive field) would have reached across a cut.
 
 use crate::model::SmFormer;
-use crate::forward::infer_with_uncertainty;
+use crate::forward::infer_guided;
+use crate::guidance::Hints;
 use smf_core::{Error, Result};
 use tch::{Kind, Tensor};
 
@@ -42,16 +43,16 @@ fn weights(y0: usize, rows: usize, height: usize, first: bool, last: bool) -> Ve
         .collect()
 }
 
-/// [`infer_with_uncertainty`] of `[B, 3, H, W]` pairs in strips of `rows` rows (see the module
+/// [`infer_guided`] of `[B, 3, H, W]` pairs in strips of `rows` rows (see the module
 /// documentation); one pass when the pair is no taller than a strip.
-pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: usize) -> Result<(Tensor, Tensor)> {
+pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: usize, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
     if rows < MIN_ROWS || rows % 32 != 0 {
         return Err(Error::invalid("strip rows", format!("{rows}: must be a multiple of 32 and at least {MIN_ROWS}")));
     }
     let s = left.size();
     let (b, h, w) = (s[0], s[2] as usize, s[3]);
     if h <= rows {
-        return infer_with_uncertainty(model, left, right);
+        return infer_guided(model, left, right, hints);
     }
     let opts = (Kind::Float, left.device());
     let (disp, sigma, total) = (Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([1, h as i64, 1], opts)?);
@@ -59,7 +60,8 @@ pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: us
     for (k, &y0) in all.iter().enumerate() {
         let n = rows.min(h - y0) as i64;
         let (l, r) = (left.f_narrow(2, y0 as i64, n)?, right.f_narrow(2, y0 as i64, n)?);
-        let (d, u) = infer_with_uncertainty(model, &l, &r)?;
+        let strip = hints.map(|h| h.map(|t| Ok(t.f_narrow(2, y0 as i64, n)?))).transpose()?;
+        let (d, u) = infer_guided(model, &l, &r, strip.as_ref())?;
         let wt = Tensor::f_from_slice(&weights(y0, rows, h, k == 0, k + 1 == all.len()))?.f_to(left.device())?.f_view([1, n, 1])?;
         let _ = disp.f_narrow(1, y0 as i64, n)?.f_add_(&(d * &wt))?;
         let _ = sigma.f_narrow(1, y0 as i64, n)?.f_add_(&(u * &wt))?;

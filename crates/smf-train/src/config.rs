@@ -219,6 +219,12 @@ pub struct EvalConfig {
     /// and again with the holes filled (`method=..._filled`, the KITTI devkit's interpolation).
     #[serde(default)]
     pub reference: Option<ReferenceConfig>,
+    /// Score the network's map after the occlusion fill (its own left-right check at 1 px, one
+    /// more pass, and the KITTI devkit's background interpolation of the pixels that fail it:
+    /// `eval <name> stage=... output=occlusion_filled ...`), printing the network's own map first
+    /// (`output=network`). Not part of the paper; off by default.
+    #[serde(default)]
+    pub fill_occlusions: bool,
 }
 
 /// The score `keep_best` ranks evaluations by (lower is better for both).

@@ -1,13 +1,13 @@
 //! Evaluation during and after training: the model's eval-mode prediction on whole images of a
 //! dataset with ground truth, scored with smf-data's devkit metrics (EPE, bad-2, D1).
 
-use smf_core::geometry::right_view;
+use smf_core::geometry::{occlusion_fill, right_view};
 use smf_core::{Error, Result};
 use smf_data::metrics::{evaluate_map, EvalOptions, Metrics};
 use smf_data::{Dataset, Image, StereoSample};
 use smf_losses::LabelFreeMetrics;
 use smf_stereo::forward::infer;
-use smf_stereo::predictor::to_vec;
+use smf_stereo::predictor::{to_vec, OCCLUSION_TOLERANCE_PX};
 use smf_stereo::SmFormer;
 use tch::{Device, Tensor};
 
@@ -33,6 +33,8 @@ pub struct Evaluation {
     /// The same against the reference's maps with their holes filled ([`Holes::Filled`]): on every
     /// pixel, how far the network is from the dense classical baseline.
     pub against_filled_reference: Option<Metrics>,
+    /// With the occlusion fill: the network's own map scored the same way, before the fill.
+    pub network_metrics: Option<Metrics>,
 }
 
 /// Which form of a classical method's stored map to use.
@@ -52,36 +54,49 @@ pub fn predict_sample(model: &SmFormer, sample: &StereoSample, device: Device) -
     to_vec(&pred)
 }
 
-/// The left-view disparity and the label-free numbers of one sample (the right view by the flip
-/// trick, in eval mode like the left).
-pub fn label_free_sample(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<(Vec<f32>, LabelFreeMetrics)> {
+/// The images `[1, 3, H, W]` and left- and right-view disparities `[1, H, W]` of one sample (the
+/// right view by the flip trick, in eval mode like the left).
+fn both_views(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<[Tensor; 4]> {
     let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
     let d_left = infer(model, &l, &r)?;
     let d_right = right_view(|a, b| infer(model, a, b), &l, &r)?;
-    let m = smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)?;
-    Ok((to_vec(&d_left)?, m))
+    Ok([l, r, d_left, d_right])
+}
+
+/// One sample's output map, and with `fill` the network's own map before the occlusion fill;
+/// with `label_free` its label-free numbers (of the network's two views).
+fn sample_maps(model: &SmFormer, sample: &StereoSample, device: Device, label_free: bool, fill: bool) -> Result<(Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>)> {
+    if !(label_free || fill) {
+        return Ok((predict_sample(model, sample, device)?, None, None));
+    }
+    let [l, r, d_left, d_right] = both_views(model, sample, device)?;
+    let free = label_free.then(|| smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)).transpose()?;
+    if !fill {
+        return Ok((to_vec(&d_left)?, None, free));
+    }
+    let (filled, _) = occlusion_fill(&d_left, &d_right, OCCLUSION_TOLERANCE_PX)?;
+    Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free))
 }
 
 /// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size,
 /// against their ground truth, and with `label_free` also by the label-free numbers and, given
 /// `reference` (a classical method's map suffix), against that method's maps; a set without ground
-/// truth needs `label_free`.
-pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>) -> Result<Evaluation> {
+/// truth needs `label_free`. With `fill_occlusions` the output is the network's map after the
+/// occlusion fill ([`occlusion_fill`]), and the network's own map is scored too.
+pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>, fill_occlusions: bool) -> Result<Evaluation> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
-    let (mut total, mut with_gt, mut free) = (Metrics::default(), 0usize, Vec::new());
+    let (mut total, mut with_gt, mut free, mut network) = (Metrics::default(), 0usize, Vec::new(), Metrics::default());
     let (mut first, mut against, mut against_filled) = (None, reference.map(|_| Metrics::default()), reference.map(|_| Metrics::default()));
     for i in 0..n {
         let sample = data.get(i)?;
-        let pred = if label_free {
-            let (pred, m) = label_free_sample(model, &sample, device)?;
-            free.push(m);
-            pred
-        } else {
-            predict_sample(model, &sample, device)?
-        };
+        let (pred, raw, m) = sample_maps(model, &sample, device, label_free, fill_occlusions)?;
+        free.extend(m);
         match sample.disparity.as_ref() {
             Some(gt) => {
                 total.add(&evaluate_map(&pred, gt, None, &EvalOptions::default())?);
+                if let Some(raw) = &raw {
+                    network.add(&evaluate_map(raw, gt, None, &EvalOptions::default())?);
+                }
                 with_gt += 1;
             }
             None if label_free => {}
@@ -96,7 +111,8 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
             first = Some((sample, pred));
         }
     }
-    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against, against_filled_reference: against_filled })
+    let network_metrics = (fill_occlusions && with_gt > 0).then_some(network);
+    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against, against_filled_reference: against_filled, network_metrics })
 }
 
 /// The classical method's stored map of sample `i` (`<left stem><suffix>`), at the sample's size,
@@ -165,4 +181,29 @@ pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: impl Int
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use smf_data::synthetic::{SyntheticConfig, SyntheticDataset};
+    use smf_stereo::StereoConfig;
+
+    #[test]
+    fn the_occlusion_fill_scores_the_filled_map_and_the_network_s_own_beside_it() {
+        tch::manual_seed(0);
+        let vs = tch::nn::VarStore::new(Device::Cpu);
+        let model = SmFormer::build(&vs, &StereoConfig::preset("tiny").unwrap()).unwrap();
+        let data = SyntheticDataset::new(SyntheticConfig { length: 1, ..SyntheticConfig::test_scene(128, 64, 24.0, None, 3) }).unwrap();
+        let plain = evaluate(&model, &data, Device::Cpu, None, false, None, false).unwrap();
+        let filled = evaluate(&model, &data, Device::Cpu, None, true, None, true).unwrap();
+        let (p, n) = (plain.metrics.unwrap(), filled.network_metrics.unwrap());
+        assert_eq!((p.epe(), p.bad2()), (n.epe(), n.bad2()), "the network's own line is the plain evaluation");
+        let sample = data.get(0).unwrap();
+        let [_, _, dl, dr] = both_views(&model, &sample, Device::Cpu).unwrap();
+        let want = evaluate_map(&to_vec(&occlusion_fill(&dl, &dr, OCCLUSION_TOLERANCE_PX).unwrap().0).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
+        let got = filled.metrics.unwrap();
+        assert_eq!((got.epe(), got.bad2()), (want.epe(), want.bad2()));
+        assert!(filled.label_free.is_some() && plain.network_metrics.is_none());
+    }
 }

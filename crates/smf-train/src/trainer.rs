@@ -551,10 +551,15 @@ impl Trainer {
         }
         let data = ev.data.open()?;
         let reference = ev.reference.as_ref().filter(|r| r.enabled && ev.label_free);
-        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free, reference.map(|r| r.suffix.as_str()))?;
+        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free, reference.map(|r| r.suffix.as_str()), ev.fill_occlusions)?;
         let mut rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name});
+        if let Some(m) = &result.network_metrics {
+            println!("eval {} stage={} output=network epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
+            rec["network"] = serde_json::json!({"epe": m.epe(), "bad2": m.bad2(), "d1": m.d1()});
+        }
         if let Some(m) = &result.metrics {
-            println!("eval {} stage={} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
+            let output = if ev.fill_occlusions { " output=occlusion_filled" } else { "" };
+            println!("eval {} stage={}{output} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
             (rec["epe"], rec["bad2"], rec["d1"]) = (m.epe().into(), m.bad2().into(), m.d1().into());
         }
         if let Some(f) = &result.label_free {

@@ -1,0 +1,67 @@
+//! Classical aids around the paper's network in `smf infer` and `smf eval`, each off by default:
+//! `--fill-occlusions` (the network's own left-right check and the KITTI devkit's background
+//! interpolation of the pixels that fail it, [`smf_core::geometry::occlusion_fill`]) and
+//! `--hints SUFFIX` (guided stereo matching, Poggi et al. CVPR 2019, [`smf_stereo::guidance`], with
+//! a classical matcher's map next to each left image — `<stem><SUFFIX>`, the file `smf teacher`
+//! (OpenCV SGBM, left-right checked) writes as `<stem>.sgbm.pfm`).
+
+use anyhow::{Context, Result};
+use smf_data::teacher::{read_classical_map, teacher_path};
+use smf_data::Dataset;
+use smf_stereo::{GuidanceConfig, Hints, Tensor};
+
+/// The classical-aid flags of `smf infer` and `smf eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ClassicalArgs {
+    /// Replace the pixels that fail the network's own left-right check (1 px; one more pass, on
+    /// the flipped pair) by the background beside them along the row (the KITTI devkit's
+    /// interpolation): occluded pixels, which no match can reach, take the background's disparity.
+    #[arg(long)]
+    pub fill_occlusions: bool,
+    /// Guide the network with the disparity map next to each left image named `<stem><SUFFIX>`
+    /// (e.g. `.sgbm.pfm`, written by `smf teacher`): its cost volumes are sharpened around the
+    /// map's values (guided stereo matching); holes (inf, 0, negative) leave a pixel unguided.
+    #[arg(long, value_name = "SUFFIX")]
+    pub hints: Option<String>,
+    /// With --hints: the gain at the hinted disparity (Poggi et al.'s k).
+    #[arg(long, requires = "hints", default_value_t = GuidanceConfig::default().k)]
+    pub guidance_k: f64,
+    /// With --hints: the width of the modulation in disparity steps of each volume (Poggi et al.'s c).
+    #[arg(long, requires = "hints", default_value_t = GuidanceConfig::default().c)]
+    pub guidance_c: f64,
+}
+
+impl ClassicalArgs {
+    /// The guidance numbers, checked.
+    pub fn config(&self) -> Result<GuidanceConfig> {
+        let cfg = GuidanceConfig { k: self.guidance_k, c: self.guidance_c };
+        cfg.validate().context("--guidance-k / --guidance-c")?;
+        Ok(cfg)
+    }
+
+    /// The hints of pair `index` of `ds` (`None` without --hints): its map read and size-checked
+    /// against the `width × height` pair; a missing map is an error naming the file.
+    pub fn for_pair(&self, ds: &dyn Dataset, index: usize, width: usize, height: usize) -> Result<Option<Hints>> {
+        let Some(suffix) = &self.hints else { return Ok(None) };
+        let files = ds.files(index).with_context(|| format!("--hints needs pairs read from files ({} is not)", ds.name()))?;
+        let path = teacher_path(&files.left, suffix);
+        if !path.is_file() {
+            anyhow::bail!("--hints {suffix}: {} does not exist (make it with `smf teacher`, or scripts/sgbm.py)", path.display());
+        }
+        let map = read_classical_map(&path, width, height).with_context(|| format!("reading the hints {}", path.display()))?;
+        let t = Tensor::from_slice(&map.data).view([1, height as i64, width as i64]);
+        Ok(Some(Hints::new(&t, self.config()?)?))
+    }
+
+    /// `, occlusions filled, guided by .sgbm.pfm hints` (empty without aids), for table titles.
+    pub fn describe(&self) -> String {
+        let mut s = String::new();
+        if self.fill_occlusions {
+            s.push_str(", occlusions filled");
+        }
+        if let Some(h) = &self.hints {
+            s.push_str(&format!(", guided by {h} hints (k={}, c={})", self.guidance_k, self.guidance_c));
+        }
+        s
+    }
+}
