@@ -1,0 +1,71 @@
+//! The classical aids of `smf infer` / `smf eval` on a real Motorcycle crop: `--fill-occlusions`
+//! writes the library's occlusion-filled map (the network's left-right check + the devkit's
+//! background interpolation) and `smf eval` scores it; `--hints SUFFIX` reads the map beside the
+//! left image and changes the prediction; a missing hints file and `--label-free` with an aid are
+//! refused naming the problem.
+
+mod common;
+
+use common::*;
+use smf_data::formats::{read_disparity, read_image, write_disparity};
+use smf_stereo::{MapRequest, Tensor};
+
+#[test]
+fn fill_occlusions_writes_the_library_s_filled_map() {
+    let (pair, ck) = (small_pair(), checkpoints());
+    let out = scratch().join("classical").join("filled.pfm");
+    ok(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&out), "--checkpoint", s(&ck.plain), "--device", "cpu", "--fill-occlusions"]);
+    let got = read_disparity(&out).unwrap();
+    tch::set_num_threads(THREADS);
+    let p = tiny_predictor();
+    let t = |path: &std::path::Path| {
+        let i = read_image(path).unwrap();
+        Tensor::from_slice(&i.to_chw()).view([3, i.height as i64, i.width as i64])
+    };
+    let want = p.predict_maps(&t(&pair.left), &t(&pair.right), MapRequest { fill_occlusions: true, ..MapRequest::default() }).unwrap().left;
+    let want: Vec<f32> = Vec::try_from(want.flatten(0, -1)).unwrap();
+    assert!(max_diff(&got.data, &want) < 1e-3, "binary and library differ by {}", max_diff(&got.data, &want));
+    let plain = library_prediction(&p, &read_image(&pair.left).unwrap(), &read_image(&pair.right).unwrap());
+    assert!(max_diff(&plain.data, &want) > 0.1, "an untrained network fails the left-right check somewhere: the fill changes pixels");
+}
+
+#[test]
+fn hints_beside_the_left_image_guide_the_network_and_a_missing_one_is_named() {
+    let (pair, ck) = (small_pair(), checkpoints());
+    let dir = scratch().join("hinted");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (left, right) = (dir.join("left.png"), dir.join("right.png"));
+    std::fs::copy(&pair.left, &left).unwrap();
+    std::fs::copy(&pair.right, &right).unwrap();
+    let net = ["--checkpoint", s(&ck.plain), "--device", "cpu"];
+    let infer = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        ok(&[&["infer", "--left", s(&left), "--right", s(&right), "--out", s(&out)][..], &net, extra].concat());
+        read_disparity(&out).unwrap()
+    };
+    fails(&[&["infer", "--left", s(&left), "--right", s(&right), "--out", s(&dir.join("x.pfm"))][..], &net, &["--hints", ".gt.pfm"]].concat(), &["--hints .gt.pfm", "left.gt.pfm", "does not exist"]);
+    // the ground truth of the crop as hints (an oracle, to see that they reach the network)
+    write_disparity(dir.join("left.gt.pfm"), &read_disparity(&pair.gt).unwrap()).unwrap();
+    let plain = infer("plain.pfm", &[]);
+    let guided = infer("guided.pfm", &["--hints", ".gt.pfm"]);
+    assert!(max_diff(&plain.data, &guided.data) > 0.1, "the hints change the prediction");
+    let flat = infer("flat.pfm", &["--hints", ".gt.pfm", "--guidance-k", "1", "--guidance-c", "1000000"]);
+    assert!(max_diff(&plain.data, &flat.data) < 1e-3, "a flat modulation is the paper's network");
+    fails(&[&["infer", "--left", s(&left), "--right", s(&right), "--out", s(&dir.join("y.pfm"))][..], &net, &["--hints", ".gt.pfm", "--guidance-k", "0"]].concat(), &["guidance.k", "positive"]);
+}
+
+#[test]
+fn eval_scores_the_filled_map_and_label_free_refuses_the_aids() {
+    let (pair, ck) = (small_pair(), checkpoints());
+    let dir = scratch().join("eval_scene");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (src, dst) in [(&pair.left, "im0.png"), (&pair.right, "im1.png"), (&pair.gt, "disp0GT.pfm"), (&pair.calib, "calib.txt")] {
+        std::fs::copy(src, dir.join(dst)).unwrap();
+    }
+    let args = ["eval", "--dataset", "middlebury", "--root", s(&dir), "--checkpoint", s(&ck.plain), "--device", "cpu"];
+    let (plain, _) = ok(&args);
+    let (filled, _) = ok(&[&args[..], &["--fill-occlusions"]].concat());
+    assert!(filled.contains("occlusions filled") && !plain.contains("occlusions filled"), "{filled}");
+    assert_ne!(plain.lines().last(), filled.lines().last(), "the filled map scores differently");
+    fails(&[&args[..], &["--label-free", "--fill-occlusions"]].concat(), &["--label-free", "--fill-occlusions"]);
+}
