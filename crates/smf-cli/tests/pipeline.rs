@@ -25,9 +25,10 @@ kind = "middlebury"
 root = "SCENE"
 "#;
 
-/// `epe=<x>` and `bad2=<y>` of the trainer's `eval motorcycle stage=finetune ...` line.
-fn trainer_eval(stderr_and_stdout: &str) -> (f64, f64) {
-    let line = stderr_and_stdout.lines().find(|l| l.starts_with("eval motorcycle stage=finetune")).expect("no finetune eval line");
+/// `epe=<x>` and `bad2=<y>` of the trainer's `eval motorcycle stage=finetune output=<output> ...` line.
+fn trainer_eval(stderr_and_stdout: &str, output: &str) -> (f64, f64) {
+    let head = format!("eval motorcycle stage=finetune output={output} ");
+    let line = stderr_and_stdout.lines().find(|l| l.starts_with(&head)).unwrap_or_else(|| panic!("no {head:?} line"));
     let field = |k: &str| line.split_whitespace().find_map(|w| w.strip_prefix(k)).unwrap().parse::<f64>().unwrap();
     (field("epe="), field("bad2="))
 }
@@ -61,14 +62,17 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     let expect = smf_data::metrics::evaluate_map(&dense.data, &gt, None, &Default::default()).unwrap();
     assert!((expect.bad2() - filled_bad2).abs() < 0.006 && expect.missing == 0, "{} vs printed {filled_bad2}", expect.bad2());
     assert!(text.lines().any(|l| l.starts_with("eval motorcycle stage=pretrain ")), "the shipped weights are scored first: {text}");
-    let (epe, bad2) = trainer_eval(&text);
     let ck = run.join("checkpoints/finetune-step00000001.safetensors");
     assert!(ck.is_file(), "{err}");
-
-    let (table, _) = ok(&["eval", "--dataset", "middlebury", "--root", s(&scene), "--checkpoint", s(&ck), "--device", "cpu"]);
-    let all: Vec<f64> = table.lines().find(|l| l.starts_with("all")).unwrap().split_whitespace().skip(1).take(6).map(|v| v.parse().unwrap()).collect();
-    assert!((all[2] - bad2).abs() < 0.006, "bad2.0 {} vs trainer {bad2}\n{table}", all[2]);
-    assert!((all[4] - epe).abs() < 6e-4, "avgerr {} vs trainer {epe}\n{table}", all[4]);
+    // the main job prints the network's own map and its output, the occlusion-filled map; `smf
+    // eval` reproduces both
+    for (output, flags) in [("network", &[][..]), ("occlusion_filled", &["--fill-occlusions"][..])] {
+        let (epe, bad2) = trainer_eval(&text, output);
+        let (table, _) = ok(&[&["eval", "--dataset", "middlebury", "--root", s(&scene), "--checkpoint", s(&ck), "--device", "cpu"][..], flags].concat());
+        let all: Vec<f64> = table.lines().find(|l| l.starts_with("all")).unwrap().split_whitespace().skip(1).take(6).map(|v| v.parse().unwrap()).collect();
+        assert!((all[2] - bad2).abs() < 0.006, "{output}: bad2.0 {} vs trainer {bad2}\n{table}", all[2]);
+        assert!((all[4] - epe).abs() < 6e-4, "{output}: avgerr {} vs trainer {epe}\n{table}", all[4]);
+    }
 
     let plain = dir.join("plain.safetensors");
     ok(&["convert", "--input", s(&ck), "--output", s(&plain), "--config", "dinov2_vit_s"]);

@@ -26,8 +26,8 @@ pub struct Evaluation {
     pub label_free: Option<LabelFreeMetrics>,
     /// The first sample and its predicted disparity (row-major, its size).
     pub first: Option<(StereoSample, Vec<f32>)>,
-    /// The prediction scored against the reference method's maps instead of the ground truth, on
-    /// the pixels that method predicts (label-free: how closely the network follows, e.g., the SGBM
+    /// The network's own prediction (before any occlusion fill) scored against the reference
+    /// method's maps instead of the ground truth, on the pixels that method predicts (label-free: how closely the network follows, e.g., the SGBM
     /// teacher it was adapted with), when a reference suffix was given.
     pub against_reference: Option<Metrics>,
     /// The same against the reference's maps with their holes filled ([`Holes::Filled`]): on every
@@ -103,9 +103,11 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images
             None => return Err(Error::invalid(format!("{} sample {}", data.name(), sample.name), "has no ground truth to evaluate against (set `[eval] label_free = true` to score it without)")),
         }
         if let (Some(total), Some(filled), Some(suffix)) = (against.as_mut(), against_filled.as_mut(), reference) {
+            // the network's own map, like the label-free numbers beside it
+            let own = raw.as_ref().unwrap_or(&pred);
             let map = reference_map(data, i, &sample, suffix, Holes::Kept)?;
-            total.add(&evaluate_map(&pred, &map, None, &EvalOptions::default())?);
-            filled.add(&evaluate_map(&pred, &smf_data::metrics::filled(&map)?, None, &EvalOptions::default())?);
+            total.add(&evaluate_map(own, &map, None, &EvalOptions::default())?);
+            filled.add(&evaluate_map(own, &smf_data::metrics::filled(&map)?, None, &EvalOptions::default())?);
         }
         if first.is_none() {
             first = Some((sample, pred));
