@@ -118,6 +118,21 @@ pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64) -> Resu
     Ok((filled, replaced as f64 / out.len().max(1) as f64))
 }
 
+/// The `size × size` median of a disparity map `[B, (1,) H, W]` (borders replicated; `size` odd) →
+/// `[B, H, W]`: the last step of MC-CNN's post-processing (Žbontar & LeCun 2016, 5 × 5), which
+/// removes the isolated outliers a fill or a mismatch leaves.
+pub fn median_filter(d: &Tensor, size: i64) -> Result<Tensor> {
+    if size < 1 || size % 2 == 0 {
+        return Err(Error::invalid("median size", format!("{size}: must be odd and positive")));
+    }
+    let x = with_channel("disparity", d)?;
+    let r = size / 2;
+    let padded = x.f_pad([r, r, r, r], "replicate", None)?;
+    let s = x.size();
+    let windows = padded.f_unfold(2, size, 1)?.f_unfold(3, size, 1)?.f_reshape([s[0], s[2], s[3], size * size])?;
+    Ok(windows.f_median_dim(-1, false)?.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,5 +167,21 @@ mod tests {
         // a row where nothing passes keeps the prediction
         let (f, _) = occlusion_fill(&dl, &(&dl + 5.0), 1.0).unwrap();
         assert_eq!(Vec::<f32>::try_from(f.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(dl.flatten(0, -1)).unwrap());
+    }
+
+    #[test]
+    fn the_median_removes_an_isolated_outlier_and_keeps_a_step() {
+        let mut v = vec![1f32; 49];
+        v[24] = 50.0; // centre of a 7 × 7 map
+        for (i, x) in v.iter_mut().enumerate() {
+            if i % 7 >= 5 {
+                *x = 9.0; // a two-column step on the right
+            }
+        }
+        let d = Tensor::from_slice(&v).view([1, 7, 7]);
+        let m = Vec::<f32>::try_from(median_filter(&d, 3).unwrap().flatten(0, -1)).unwrap();
+        assert_eq!(m[24], 1.0, "the outlier is gone");
+        assert!((0..7).all(|y| m[y * 7 + 5] == 9.0 && m[y * 7 + 6] == 9.0 && m[y * 7 + 3] == 1.0), "the step stays where it is: {m:?}");
+        assert!(median_filter(&d, 4).is_err());
     }
 }

@@ -124,14 +124,25 @@ pub struct MapRequest {
     /// With `confidence`: also from the left-right disagreement (the second pass).
     pub left_right: bool,
     /// Replace the left-view pixels that fail the left-right check (1 px, the second pass) by
-    /// the background beside them ([`smf_core::geometry::occlusion_fill`]); the confidence stays
-    /// the network's own.
+    /// the background beside them, then take the 5 × 5 median ([`fill_occlusions`]); the
+    /// confidence stays the network's own.
     pub fill_occlusions: bool,
 }
 
 /// The left-right tolerance of [`MapRequest::fill_occlusions`] (px): OpenCV SGBM's
 /// `disp12MaxDiff = 1`, the check of the classical teacher (scripts/sgbm.py).
 pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
+
+/// The median window of [`MapRequest::fill_occlusions`]: MC-CNN's 5 × 5.
+pub const MEDIAN_SIZE: i64 = 5;
+
+/// MC-CNN's post-processing of the left-view disparity `dl` given the right view's `dr`
+/// (`[B, (1,) H, W]`): the pixels that fail the left-right check take the background beside them
+/// ([`smf_core::geometry::occlusion_fill`]), then a [`MEDIAN_SIZE`]² median → `[B, H, W]`.
+pub fn fill_occlusions(dl: &Tensor, dr: &Tensor) -> Result<Tensor> {
+    let (filled, _) = smf_core::geometry::occlusion_fill(dl, dr, OCCLUSION_TOLERANCE_PX)?;
+    smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)
+}
 
 /// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
 #[derive(Debug)]
@@ -379,7 +390,7 @@ impl Predictor {
         let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
         let left = match (&dr, want.fill_occlusions) {
-            (Some(dr), true) => smf_core::geometry::occlusion_fill(&dl, dr, OCCLUSION_TOLERANCE_PX)?.0,
+            (Some(dr), true) => fill_occlusions(&dl, dr)?,
             _ => dl,
         };
         Ok(Maps { left, right: dr.filter(|_| want.right), confidence })

@@ -33,18 +33,20 @@ fn one_call_gives_the_maps_of_the_single_purpose_calls() {
 }
 
 #[test]
-fn the_occlusion_fill_replaces_exactly_the_pixels_that_fail_the_left_right_check() {
+fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_takes_the_median() {
     tch::manual_seed(0);
     let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
     let (l, r) = (common::crop(&common::motorcycle("im0.png"), 64, 128), common::crop(&common::motorcycle("im1.png"), 64, 128));
     let (dl, dr) = p.predict_both(&l, &r).unwrap();
     let filled = p.predict_maps(&l, &r, MapRequest { fill_occlusions: true, right: true, ..MapRequest::default() }).unwrap();
-    let (want, share) = smf_core::geometry::occlusion_fill(&dl, &dr, smf_stereo::predictor::OCCLUSION_TOLERANCE_PX).unwrap();
-    assert!(same(&filled.left, &want) && same(filled.right.as_ref().unwrap(), &dr));
+    let (background, share) = smf_core::geometry::occlusion_fill(&dl, &dr, smf_stereo::predictor::OCCLUSION_TOLERANCE_PX).unwrap();
     assert!(share > 0.0 && share < 1.0, "an untrained network fails the check at some pixels, not all: {share}");
+    let want = smf_core::geometry::median_filter(&background, smf_stereo::predictor::MEDIAN_SIZE).unwrap();
+    assert!(same(&filled.left, &want) && same(filled.right.as_ref().unwrap(), &dr));
+    // before the median, the pixels that pass keep the network's value
     let (e, in_view) = smf_core::geometry::left_right_error(&dl, &dr).unwrap();
     let kept = e.le(1.0).logical_and(&in_view.gt(0.5)).squeeze_dim(1);
-    assert!(same(&filled.left.masked_select(&kept), &dl.masked_select(&kept)), "the pixels that pass keep the network's value");
+    assert!(same(&background.masked_select(&kept), &dl.masked_select(&kept)));
 }
 
 #[test]

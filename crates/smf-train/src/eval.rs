@@ -1,13 +1,13 @@
 //! Evaluation during and after training: the model's eval-mode prediction on whole images of a
 //! dataset with ground truth, scored with smf-data's devkit metrics (EPE, bad-2, D1).
 
-use smf_core::geometry::{occlusion_fill, right_view};
+use smf_core::geometry::right_view;
 use smf_core::{Error, Result};
 use smf_data::metrics::{evaluate_map, EvalOptions, Metrics};
 use smf_data::{Dataset, Image, StereoSample};
 use smf_losses::LabelFreeMetrics;
 use smf_stereo::forward::infer;
-use smf_stereo::predictor::{to_vec, OCCLUSION_TOLERANCE_PX};
+use smf_stereo::predictor::{fill_occlusions, to_vec};
 use smf_stereo::SmFormer;
 use tch::{Device, Tensor};
 
@@ -74,15 +74,14 @@ fn sample_maps(model: &SmFormer, sample: &StereoSample, device: Device, label_fr
     if !fill {
         return Ok((to_vec(&d_left)?, None, free));
     }
-    let (filled, _) = occlusion_fill(&d_left, &d_right, OCCLUSION_TOLERANCE_PX)?;
-    Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free))
+    Ok((to_vec(&fill_occlusions(&d_left, &d_right)?)?, Some(to_vec(&d_left)?), free))
 }
 
 /// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size,
 /// against their ground truth, and with `label_free` also by the label-free numbers and, given
 /// `reference` (a classical method's map suffix), against that method's maps; a set without ground
 /// truth needs `label_free`. With `fill_occlusions` the output is the network's map after the
-/// occlusion fill ([`occlusion_fill`]), and the network's own map is scored too.
+/// occlusion fill ([`fill_occlusions`]), and the network's own map is scored too.
 pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>, fill_occlusions: bool) -> Result<Evaluation> {
     let n = max_images.map_or(data.len(), |m| m.min(data.len()));
     let (mut total, mut with_gt, mut free, mut network) = (Metrics::default(), 0usize, Vec::new(), Metrics::default());
@@ -203,7 +202,7 @@ mod tests {
         assert_eq!((p.epe(), p.bad2()), (n.epe(), n.bad2()), "the network's own line is the plain evaluation");
         let sample = data.get(0).unwrap();
         let [_, _, dl, dr] = both_views(&model, &sample, Device::Cpu).unwrap();
-        let want = evaluate_map(&to_vec(&occlusion_fill(&dl, &dr, OCCLUSION_TOLERANCE_PX).unwrap().0).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
+        let want = evaluate_map(&to_vec(&fill_occlusions(&dl, &dr).unwrap()).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
         let got = filled.metrics.unwrap();
         assert_eq!((got.epe(), got.bad2()), (want.epe(), want.bad2()));
         assert!(filled.label_free.is_some() && plain.network_metrics.is_none());
