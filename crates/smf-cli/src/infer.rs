@@ -9,7 +9,7 @@ use crate::unrectified::warn_if_unrectified;
 use anyhow::{bail, Context, Result};
 use smf_data::formats::{write_disparity, write_png8};
 use smf_data::metrics::{evaluate_map, EvalOptions};
-use smf_data::viz::{colorize, error_image};
+use smf_data::viz::{colorize, colour_max, error_image, valid_max, with_colour_bar};
 use smf_data::dataset::SampleFiles;
 use smf_data::{Dataset, DisparityMap, StereoSample};
 use smf_stereo::{MapRequest, Predictor};
@@ -72,7 +72,8 @@ pub struct InferArgs {
     /// KITTI submission: write <out>/disp_0/<name>.png (uint16 d·256) at the original size.
     #[arg(long)]
     pub kitti_submission: bool,
-    /// Colour-mapped disparity PNG (a folder for many pairs); with ground truth also <viz>_error.png.
+    /// Colour-mapped disparity PNG with a colour bar of its range in px under it (a folder for many
+    /// pairs); with ground truth also <viz>_error.png, pixel-aligned with the pair.
     #[arg(long)]
     pub viz: Option<PathBuf>,
     /// Ground-truth disparity of the pair (.png KITTI, .pfm, .exr, .npy): error map and EPE / bad-2 / D1.
@@ -84,7 +85,8 @@ pub struct InferArgs {
     /// Write depth here (.pfm, .exr, .npy; a folder for many pairs) and a coloured PLY point cloud beside it.
     #[arg(long)]
     pub depth: Option<PathBuf>,
-    /// Middlebury calib.txt of the pair (for --depth): Z = baseline·f / (d + doffs).
+    /// Middlebury calib.txt of the pair, or of every pair of a folder or pattern (the one
+    /// `smf rectify` writes for a folder), for --depth: Z = baseline·f / (d + doffs).
     #[arg(long)]
     pub calib: Option<PathBuf>,
     /// Focal length in pixels (for --depth without calib.txt): Z = focal·baseline / d.
@@ -244,11 +246,12 @@ fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
 }
 
 /// The colour view of `disp` at `path` (scaled to the ground truth's largest disparity when the
-/// pair has one) and, with ground truth, the error image beside it.
+/// pair has one), with a colour bar of its range in px under it, and, with ground truth, the
+/// error image (pixel-aligned with the pair) beside it.
 fn write_views(path: &Path, s: &StereoSample, disp: &DisparityMap) -> Result<()> {
     let gt = s.disparity.as_ref();
-    let max = gt.and_then(|g| g.data.iter().zip(&g.valid).filter(|(_, ok)| **ok).map(|(d, _)| *d).reduce(f32::max));
-    write_png8(path, &colorize(disp, max)).with_context(|| format!("writing {}", path.display()))?;
+    let max = colour_max(disp, gt.and_then(valid_max));
+    write_png8(path, &with_colour_bar(&colorize(disp, Some(max)), max)).with_context(|| format!("writing {}", path.display()))?;
     eprintln!("wrote {}", path.display());
     if let Some(g) = gt {
         let err = error_path(path);

@@ -94,15 +94,16 @@ fn images_in(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// Two folders holding the left and right views under the same file names.
-pub fn folders(left: &Path, right: &Path) -> Result<Arc<dyn Dataset>> {
+/// Two folders holding the left and right views under the same file names; `calib` (one
+/// `calib.txt`, as `smf rectify` writes for a folder) serves every pair.
+pub fn folders(left: &Path, right: &Path, calib: Option<&Path>) -> Result<Arc<dyn Dataset>> {
     let mut samples = vec![];
     for l in images_in(left)? {
         let r = right.join(l.file_name().expect("listed files have names"));
         if !r.is_file() {
             bail!("{}: no right view {} for this left image", l.display(), r.display());
         }
-        samples.push(SampleFiles { name: stem(&l), left: l, right: r, ..Default::default() });
+        samples.push(SampleFiles { name: stem(&l), left: l, right: r, calibration: calib.map(Path::to_path_buf), ..Default::default() });
     }
     if samples.is_empty() {
         bail!("--left {}: the folder holds no .png, .jpg or .jpeg image", left.display());
@@ -140,8 +141,8 @@ fn split_pattern<'a>(flag: &str, pattern: &'a str) -> Result<(PathBuf, &'a str, 
 }
 
 /// Pairs from two `*` patterns: the text the `*` matches in the left one names the pair and is
-/// substituted into the right one.
-pub fn patterns(left: &str, right: &str) -> Result<Arc<dyn Dataset>> {
+/// substituted into the right one; `calib` serves every pair.
+pub fn patterns(left: &str, right: &str, calib: Option<&Path>) -> Result<Arc<dyn Dataset>> {
     let (dir, pre, post) = split_pattern("--left", left)?;
     split_pattern("--right", right)?;
     let mut samples = vec![];
@@ -152,7 +153,7 @@ pub fn patterns(left: &str, right: &str) -> Result<Arc<dyn Dataset>> {
         if !r.is_file() {
             bail!("{}: no right view {} for this left image", l.display(), r.display());
         }
-        samples.push(SampleFiles { name: key.to_string(), left: l, right: r, ..Default::default() });
+        samples.push(SampleFiles { name: key.to_string(), left: l, right: r, calibration: calib.map(Path::to_path_buf), ..Default::default() });
     }
     if samples.is_empty() {
         bail!("--left {left:?}: no image matches the pattern");
@@ -177,19 +178,22 @@ pub fn from_paths(left: &Path, right: &Path, gt: Option<&Path>, calib: Option<&P
     let is_pattern = |p: &Path| p.as_os_str().as_encoded_bytes().contains(&b'*');
     let video = is_video(left) || is_video(right);
     let single_pair = !is_pattern(left) && !left.is_dir() && !video;
-    if !single_pair && (gt.is_some() || calib.is_some()) {
-        bail!("--gt and --calib name one pair's files; for folders, patterns and videos use --dataset with a benchmark layout, or --focal and --baseline for depth");
+    if !single_pair && gt.is_some() {
+        bail!("--gt names one pair's ground truth; for folders, patterns and videos use --dataset with a benchmark layout");
     }
     if video {
+        if calib.is_some() {
+            bail!("--calib is for image pairs; for videos give --focal and --baseline for depth");
+        }
         return Ok((videos(left, right)?, false));
     }
     let utf8 = |flag: &str, p: &Path| -> Result<String> {
         p.to_str().map(str::to_string).with_context(|| format!("{flag} {}: a pattern must be valid UTF-8", p.display()))
     };
     let ds = if is_pattern(left) {
-        patterns(&utf8("--left", left)?, &utf8("--right", right)?)?
+        patterns(&utf8("--left", left)?, &utf8("--right", right)?, calib)?
     } else if left.is_dir() {
-        folders(left, right)?
+        folders(left, right, calib)?
     } else {
         single(left, right, gt, calib)?
     };

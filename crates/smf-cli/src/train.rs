@@ -77,7 +77,7 @@ fn exit_now(code: i32) -> ! {
 }
 
 /// Files of the run folder a run writes over (checkpoints have their own step names).
-const RUN_FILES: [&str; 4] = ["config.toml", "metrics.jsonl", "losses.png", "eval.png"];
+const RUN_FILES: [&str; 5] = ["config.toml", "metrics.jsonl", "losses.png", "eval.png", "label_free.png"];
 
 /// Refuse a run whose run-folder files would overwrite its `--config` or `init` checkpoint.
 fn check_outputs(config: Option<&std::path::Path>, cfg: &TrainConfig) -> Result<()> {
@@ -180,6 +180,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         eprintln!("stopped early; continue with `smf train --resume` (same --config / --out-dir)");
         std::process::exit(130);
     }
-    eprintln!("run folder: {} (metrics.jsonl, losses.png, eval.png, disparity_*.png, checkpoints/)", out.display());
+    let written: Vec<&str> = RUN_FILES[1..].iter().copied().filter(|f| out.join(f).is_file()).collect();
+    eprintln!("run folder: {} ({}, disparity_*.png, checkpoints/)", out.display(), written.join(", "));
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `smf infer` on the real Motorcycle pair (a crop, to keep the tiny network fast): the four
 //! disparity formats read back equal to each other and to the library's prediction; training
 //! and plain checkpoints give the same result; visualisations, right view, depth and PLY; folder,
-//! pattern and KITTI-submission modes; the unrectified-pair warning.
+//! pattern and KITTI-submission modes (one calib.txt for a folder); the unrectified-pair warning.
 
 mod common;
 
@@ -62,10 +62,9 @@ fn viz_error_map_metrics_right_view_depth_and_point_cloud() {
     ]);
     let d = read_disparity(&disp).unwrap();
     let (w, h) = (d.width, d.height);
-    for png in [viz.clone(), dir.join("v_error.png")] {
-        let img = read_image(&png).unwrap();
-        assert_eq!((img.width, img.height), (w, h), "{}", png.display());
-    }
+    let (view, error) = (read_image(&viz).unwrap(), read_image(dir.join("v_error.png")).unwrap());
+    assert_eq!((error.width, error.height), (w, h), "the error map is pixel-aligned");
+    assert!(view.width == w && view.height > h, "the colour bar is under the disparity");
     // the printed metrics are the library's on the written prediction
     let m = evaluate_map(&d.data, &read_disparity(&pair.gt).unwrap(), None, &EvalOptions::default()).unwrap();
     let want = format!("epe={:.4} bad2={:.3} d1={:.3} ({} px with GT)", m.epe(), m.bad2(), m.d1(), m.pixels);
@@ -114,6 +113,12 @@ fn folder_and_pattern_modes_with_focal_and_baseline_depth() {
     let i = 1234;
     assert!((z.data[i] - 500.0 * 0.2 / d.data[i]).abs() < 1e-4 * z.data[i]);
     assert!(depth.join("moto.ply").is_file());
+    // one calib.txt (as `smf rectify` writes for a folder) serves every pair of the folder
+    let calib_depth = root.join("calib_depth");
+    ok(&["infer", "--left", s(&l), "--right", s(&r), "--out", s(&root.join("out2")), "--checkpoint", s(&ck.plain), "--depth", s(&calib_depth), "--calib", s(&pair.calib)]);
+    let (c, z) = (Calibration::read(&pair.calib).unwrap(), read_disparity(calib_depth.join("moto.pfm")).unwrap());
+    let want = c.baseline * c.f / (d.data[i] as f64 + c.doffs);
+    assert!((z.data[i] as f64 - want).abs() < 1e-3 * want, "{} vs {want}", z.data[i]);
     // a pattern: the text matched by '*' names the pair
     std::fs::copy(&pair.left, root.join("scene7_L.png")).unwrap();
     std::fs::copy(&pair.right, root.join("scene7_R.png")).unwrap();

@@ -603,20 +603,17 @@ impl Trainer {
         let pretrain_steps = self.cfg.pretrain.as_ref().filter(|p| p.enabled).map_or(0, |p| p.steps);
         let with_x: Vec<serde_json::Value> = recs
             .into_iter()
-            .filter(|r| r.get("step").is_some()) // the reference line has no step
             .map(|mut r| {
-                let offset = if r["stage"] == "finetune" { pretrain_steps } else { 0 };
-                r["x"] = (r["step"].as_u64().unwrap_or(0) + offset).into();
+                // the reference line has no step: it stays without `x`, drawn as dashed lines
+                if let Some(step) = r.get("step").and_then(serde_json::Value::as_u64) {
+                    let offset = if r["stage"] == "finetune" { pretrain_steps } else { 0 };
+                    r["x"] = (step + offset).into();
+                }
                 r
             })
             .collect();
-        let losses = crate::plot::series(&with_x, "x", &["supervised", "total", "photo", "smooth", "contrastive", "disparity_difference", "teacher"]);
-        if !losses.is_empty() {
-            crate::plot::draw(self.cfg.out_dir.join("losses.png"), "training losses", &losses, true)?;
-        }
-        let evals = crate::plot::series(&with_x, "x", &["epe", "bad2", "d1"]);
-        if !evals.is_empty() {
-            crate::plot::draw(self.cfg.out_dir.join("eval.png"), "evaluation", &evals, false)?;
+        for (file, title, panels) in crate::plot::run_figures(&with_x) {
+            crate::plot::draw_panels(self.cfg.out_dir.join(file), title, &panels)?;
         }
         Ok(())
     }
