@@ -1,6 +1,7 @@
 //! Classical aids around the paper's network in `smf infer` and `smf eval`, each off by default:
 //! `--fill-occlusions` (the network's own left-right check and the KITTI devkit's background
-//! interpolation of the pixels that fail it, [`smf_core::geometry::occlusion_fill`]) and
+//! interpolation of the pixels that fail it, [`smf_core::geometry::occlusion_fill`]; with
+//! `--fill-with SUFFIX` a classical map's values first) and
 //! `--hints SUFFIX` (guided stereo matching, Poggi et al. CVPR 2019, [`smf_stereo::guidance`], with
 //! a classical matcher's map next to each left image — `<stem><SUFFIX>`, the file `smf teacher`
 //! (OpenCV SGBM, left-right checked) writes as `<stem>.sgbm.pfm`).
@@ -8,7 +9,7 @@
 use anyhow::{Context, Result};
 use smf_data::teacher::{read_classical_map, teacher_path};
 use smf_data::Dataset;
-use smf_stereo::{GuidanceConfig, Hints, Tensor};
+use smf_stereo::{Aids, GuidanceConfig, Hints, Tensor};
 
 /// The classical-aid flags of `smf infer` and `smf eval`.
 #[derive(Debug, Clone, clap::Args)]
@@ -18,6 +19,11 @@ pub struct ClassicalArgs {
     /// interpolation): occluded pixels, which no match can reach, take the background's disparity.
     #[arg(long)]
     pub fill_occlusions: bool,
+    /// With --fill-occlusions: the failed pixels first take the value of the map beside each left
+    /// image named `<stem><SUFFIX>` (e.g. `.sgbm.pfm`, SGBM's left-right-checked map, from `smf
+    /// teacher`) where it has one; the background fills the rest.
+    #[arg(long, value_name = "SUFFIX", requires = "fill_occlusions")]
+    pub fill_with: Option<String>,
     /// Guide the network with the disparity map next to each left image named `<stem><SUFFIX>`
     /// (e.g. `.sgbm.pfm`, written by `smf teacher`): its cost volumes are sharpened around the
     /// map's values (guided stereo matching); holes (inf, 0, negative) leave a pixel unguided.
@@ -39,18 +45,21 @@ impl ClassicalArgs {
         Ok(cfg)
     }
 
-    /// The hints of pair `index` of `ds` (`None` without --hints): its map read and size-checked
-    /// against the `width × height` pair; a missing map is an error naming the file.
-    pub fn for_pair(&self, ds: &dyn Dataset, index: usize, width: usize, height: usize) -> Result<Option<Hints>> {
-        let Some(suffix) = &self.hints else { return Ok(None) };
-        let files = ds.files(index).with_context(|| format!("--hints needs pairs read from files ({} is not)", ds.name()))?;
-        let path = teacher_path(&files.left, suffix);
-        if !path.is_file() {
-            anyhow::bail!("--hints {suffix}: {} does not exist (make it with `smf teacher`, or scripts/sgbm.py)", path.display());
-        }
-        let map = read_classical_map(&path, width, height).with_context(|| format!("reading the hints {}", path.display()))?;
-        let t = Tensor::from_slice(&map.data).view([1, height as i64, width as i64]);
-        Ok(Some(Hints::new(&t, self.config()?)?))
+    /// The aids of pair `index` of `ds` (`width × height`): its hints and its map to fill from,
+    /// each read and size-checked (`None` without the flag); a missing map is an error naming the file.
+    pub fn for_pair(&self, ds: &dyn Dataset, index: usize, width: usize, height: usize) -> Result<Aids> {
+        let map = |flag: &str, suffix: &Option<String>| -> Result<Option<Tensor>> {
+            let Some(suffix) = suffix else { return Ok(None) };
+            let files = ds.files(index).with_context(|| format!("{flag} needs pairs read from files ({} is not)", ds.name()))?;
+            let path = teacher_path(&files.left, suffix);
+            if !path.is_file() {
+                anyhow::bail!("{flag} {suffix}: {} does not exist (make it with `smf teacher`, or scripts/sgbm.py)", path.display());
+            }
+            let m = read_classical_map(&path, width, height).with_context(|| format!("reading {} ({flag})", path.display()))?;
+            Ok(Some(Tensor::from_slice(&m.data).view([1, height as i64, width as i64])))
+        };
+        let hints = map("--hints", &self.hints)?.map(|t| Hints::new(&t, self.config()?).map_err(anyhow::Error::from)).transpose()?;
+        Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)? })
     }
 
     /// `, occlusions filled, guided by .sgbm.pfm hints` (empty without aids), for table titles.
@@ -58,6 +67,9 @@ impl ClassicalArgs {
         let mut s = String::new();
         if self.fill_occlusions {
             s.push_str(", occlusions filled");
+        }
+        if let Some(f) = &self.fill_with {
+            s.push_str(&format!(" from {f} first"));
         }
         if let Some(h) = &self.hints {
             s.push_str(&format!(", guided by {h} hints (k={}, c={})", self.guidance_k, self.guidance_c));

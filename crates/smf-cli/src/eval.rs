@@ -222,9 +222,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         };
         model::check_input(&predictor, &model_args, &s.name, &s.left)?;
         let (w, h) = (s.left.width, s.left.height);
-        let hints = a.classical.for_pair(ds.as_ref(), i, w, h)?;
+        let aids = a.classical.for_pair(ds.as_ref(), i, w, h)?;
         let want = MapRequest { fill_occlusions: a.classical.fill_occlusions, ..MapRequest::default() };
-        let (pred, _, _) = model::guard(&s.name, w, h, || model::predict_maps(&predictor, &s.left, &s.right, want, hints.as_ref()))?;
+        let (pred, _, _) = model::guard(&s.name, w, h, || model::predict_maps(&predictor, &s.left, &s.right, want, &aids))?;
         if let Some(dir) = &a.save {
             let path = dir.join(format!("{}.pfm", s.name));
             smf_data::formats::write_disparity(&path, &pred).with_context(|| format!("writing {}", path.display()))?;

@@ -293,10 +293,10 @@ fn check_sample(a: &InferArgs, t: &Targets, s: &StereoSample) -> Result<()> {
 }
 
 /// The pair's left disparity, right disparity (when asked for) and confidence (when asked for).
-fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample, hints: Option<&smf_stereo::Hints>) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
+fn predict_sample(a: &InferArgs, t: &Targets, p: &Predictor, s: &StereoSample, aids: &smf_stereo::Aids) -> Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
     let confidence = t.confidence.is_some() || a.min_confidence.is_some();
     let want = MapRequest { right: t.right.is_some(), confidence, left_right: a.confidence_lr, fill_occlusions: a.classical.fill_occlusions };
-    model::guard(&s.name, s.left.width, s.left.height, || model::predict_maps(p, &s.left, &s.right, want, hints))
+    model::guard(&s.name, s.left.width, s.left.height, || model::predict_maps(p, &s.left, &s.right, want, aids))
 }
 
 /// One predicted pair on its way to the writer thread.
@@ -393,9 +393,9 @@ fn stream(a: &InferArgs, t: &Targets, p: &Predictor, ds: &dyn Dataset, first: St
         for (i, s) in std::iter::once(Ok(first)).chain(in_rx.iter()).enumerate() {
             let s = s?;
             prepare(a, t, p, &s)?;
-            let hints = a.classical.for_pair(ds, i, s.left.width, s.left.height)?;
+            let aids = a.classical.for_pair(ds, i, s.left.width, s.left.height)?;
             let t0 = std::time::Instant::now();
-            let (disp, right, conf) = predict_sample(a, t, p, &s, hints.as_ref())?;
+            let (disp, right, conf) = predict_sample(a, t, p, &s, &aids)?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             stats.network_ms.push(ms);
             bar.suspend(|| eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, ms / 1e3));

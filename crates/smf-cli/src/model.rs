@@ -402,16 +402,16 @@ fn to_map(t: &Tensor, width: usize, height: usize) -> smf_core::Result<Disparity
 
 /// Left-view disparity of a pair, and the right-view one when `right_view` is set.
 pub fn predict(p: &Predictor, left: &Image, right: &Image, right_view: bool) -> smf_core::Result<(DisparityMap, Option<DisparityMap>)> {
-    let (d, r, _) = predict_maps(p, left, right, MapRequest { right: right_view, ..MapRequest::default() }, None)?;
+    let (d, r, _) = predict_maps(p, left, right, MapRequest { right: right_view, ..MapRequest::default() }, &smf_stereo::Aids::default())?;
     Ok((d, r))
 }
 
 /// The left-view disparity of a pair and the right-view disparity and confidence `want` asks
-/// for, from one [`Predictor::predict_maps_guided`] call (at most two passes), the left view's
-/// guided by `hints` when given (`--hints`).
-pub fn predict_maps(p: &Predictor, left: &Image, right: &Image, want: MapRequest, hints: Option<&smf_stereo::Hints>) -> smf_core::Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
+/// for, from one [`Predictor::predict_maps_with`] call (at most two passes), with the classical
+/// `aids` (`--hints`, `--fill-with`).
+pub fn predict_maps(p: &Predictor, left: &Image, right: &Image, want: MapRequest, aids: &smf_stereo::Aids) -> smf_core::Result<(DisparityMap, Option<DisparityMap>, Option<DisparityMap>)> {
     let (l, r) = (left.rgb_tensor("left image")?, right.rgb_tensor("right image")?);
-    let maps = p.predict_maps_guided(&l, &r, want, hints)?;
+    let maps = p.predict_maps_with(&l, &r, want, aids)?;
     let map = |t: &Tensor| to_map(t, left.width, left.height);
     Ok((map(&maps.left)?, maps.right.as_ref().map(map).transpose()?, maps.confidence.as_ref().map(map).transpose()?))
 }

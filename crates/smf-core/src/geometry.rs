@@ -94,22 +94,31 @@ fn extrapolate_ends(v: &mut [f32]) {
 }
 
 /// The left-view disparity `d_left` `[B, (1,) H, W]` with every pixel that fails the left-right
-/// check against `d_right` (error above `tolerance` px, or a match outside the right view) replaced
-/// by the KITTI devkit's background interpolation ([`interpolate_background`]) of the pixels that
-/// pass it — the classical treatment of occlusions, whose disparity is the background's (as in
-/// MC-CNN's post-processing, Žbontar & LeCun 2016). A pixel the interpolation cannot reach keeps
-/// its prediction. Returns `[B, H, W]` on `d_left`'s device, and the share of pixels replaced.
-pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64) -> Result<(Tensor, f64)> {
+/// check against `d_right` (error above `tolerance` px, or a match outside the right view)
+/// replaced: by `fallback`'s value where given and valid (`[B, (1,) H, W]`, e.g. a classical
+/// matcher's left-right-checked map; not finite or ≤ 0 = none), else by the KITTI devkit's
+/// background interpolation ([`interpolate_background`]) of the pixels that have a value — the
+/// classical treatment of occlusions, whose disparity is the background's (as in MC-CNN's
+/// post-processing, Žbontar & LeCun 2016). A pixel the interpolation cannot reach keeps its
+/// prediction. Returns `[B, H, W]` on `d_left`'s device, and the share of pixels that failed.
+pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64, fallback: Option<&Tensor>) -> Result<(Tensor, f64)> {
     let (e, in_view) = left_right_error(d_left, d_right)?;
     let keep = e.f_le(tolerance)?.f_logical_and(&in_view.f_gt(0.5)?)?.f_squeeze_dim(1)?.to_device(tch::Device::Cpu);
-    let d = with_channel("left disparity", d_left)?.f_squeeze_dim(1)?.f_to_kind(tch::Kind::Float)?.to_device(tch::Device::Cpu);
+    let cpu = |t: &Tensor, what: &str| -> Result<Tensor> { Ok(with_channel(what, t)?.f_squeeze_dim(1)?.f_to_kind(tch::Kind::Float)?.to_device(tch::Device::Cpu)) };
+    let d = cpu(d_left, "left disparity")?;
     let s = d.size();
+    let fallback = fallback.map(|f| cpu(f, "fallback disparity")).transpose()?;
+    if let Some(f) = fallback.as_ref().filter(|f| f.size() != s) {
+        return Err(Error::shape("fallback disparity", format!("{s:?} like the left disparity"), f.size()));
+    }
     let (b, h, w) = (s[0], s[1] as usize, s[2] as usize);
     let (mut out, mut replaced) = (Vec::with_capacity(b as usize * h * w), 0usize);
     for i in 0..b {
         let pred = Vec::<f32>::try_from(d.get(i).flatten(0, -1))?;
         let ok = Vec::<bool>::try_from(keep.get(i).flatten(0, -1))?;
-        let mut holes: Vec<f32> = pred.iter().zip(&ok).map(|(v, k)| if *k { *v } else { f32::NAN }).collect();
+        let other = fallback.as_ref().map(|f| Vec::<f32>::try_from(f.get(i).flatten(0, -1))).transpose()?;
+        let instead = |k: usize| other.as_ref().map(|o| o[k]).filter(|v| v.is_finite() && *v > 0.0).unwrap_or(f32::NAN);
+        let mut holes: Vec<f32> = (0..pred.len()).map(|k| if ok[k] { pred[k] } else { instead(k) }).collect();
         interpolate_background(&mut holes, w, h)?;
         replaced += ok.iter().filter(|k| !**k).count();
         out.extend(holes.iter().zip(&pred).map(|(f, p)| if f.is_finite() { *f } else { *p }));
@@ -159,13 +168,20 @@ mod tests {
         // view (x − 2 < 0), columns 6, 7 (5 px) are 3 px off it; 5 and 8 pass (0.5 and 1 px off)
         let dl = Tensor::from_slice(&[2f32, 2., 2., 2., 2., 2.5, 5., 5., 3., 2., 2., 2.]).view([1, 1, 12]);
         let dr = Tensor::full([1, 1, 12], 2.0, (tch::Kind::Float, tch::Device::Cpu));
-        let (f, share) = occlusion_fill(&dl, &dr, 1.0).unwrap();
+        let (f, share) = occlusion_fill(&dl, &dr, 1.0, None).unwrap();
         let f = Vec::<f32>::try_from(f.flatten(0, -1)).unwrap();
         // the row's start takes the first value that passes; 6, 7 the smaller neighbour, min(2.5, 3)
         assert_eq!(f, [2., 2., 2., 2., 2., 2.5, 2.5, 2.5, 3., 2., 2., 2.]);
         assert!((share - 4.0 / 12.0).abs() < 1e-9);
+        // a fallback map fills the failed pixels where it has a value (7 at column 6; inf elsewhere)
+        let mut fb = vec![f32::INFINITY; 12];
+        fb[6] = 7.0;
+        fb[1] = -1.0;
+        let (f, _) = occlusion_fill(&dl, &dr, 1.0, Some(&Tensor::from_slice(&fb).view([1, 1, 12]))).unwrap();
+        assert_eq!(Vec::<f32>::try_from(f.flatten(0, -1)).unwrap(), [2., 2., 2., 2., 2., 2.5, 7., 3., 3., 2., 2., 2.]);
+        assert!(occlusion_fill(&dl, &dr, 1.0, Some(&Tensor::ones([1, 1, 5], (tch::Kind::Float, tch::Device::Cpu)))).is_err());
         // a row where nothing passes keeps the prediction
-        let (f, _) = occlusion_fill(&dl, &(&dl + 5.0), 1.0).unwrap();
+        let (f, _) = occlusion_fill(&dl, &(&dl + 5.0), 1.0, None).unwrap();
         assert_eq!(Vec::<f32>::try_from(f.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(dl.flatten(0, -1)).unwrap());
     }
 

@@ -137,11 +137,22 @@ pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
 pub const MEDIAN_SIZE: i64 = 5;
 
 /// MC-CNN's post-processing of the left-view disparity `dl` given the right view's `dr`
-/// (`[B, (1,) H, W]`): the pixels that fail the left-right check take the background beside them
+/// (`[B, (1,) H, W]`): the pixels that fail the left-right check take `fallback`'s value where it
+/// has one (e.g. SGBM's map), else the background beside them
 /// ([`smf_core::geometry::occlusion_fill`]), then a [`MEDIAN_SIZE`]² median → `[B, H, W]`.
-pub fn fill_occlusions(dl: &Tensor, dr: &Tensor) -> Result<Tensor> {
-    let (filled, _) = smf_core::geometry::occlusion_fill(dl, dr, OCCLUSION_TOLERANCE_PX)?;
+pub fn fill_occlusions(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>) -> Result<Tensor> {
+    let (filled, _) = smf_core::geometry::occlusion_fill(dl, dr, OCCLUSION_TOLERANCE_PX, fallback)?;
     smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)
+}
+
+/// Classical help for one [`Predictor::predict_maps_with`] call, each of the pair's size.
+#[derive(Debug, Default)]
+pub struct Aids {
+    /// Disparity hints the cost volumes are modulated by ([`crate::guidance`]).
+    pub hints: Option<Hints>,
+    /// With [`MapRequest::fill_occlusions`]: a map `[B, H, W]` (px; not finite or ≤ 0 = none)
+    /// whose values the pixels that fail the left-right check take before the background does.
+    pub fill_with: Option<Tensor>,
 }
 
 /// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
@@ -371,14 +382,16 @@ impl Predictor {
     /// its uncertainty) and, when the right view, the left-right confidence or the occlusion fill
     /// is asked for, the flipped pair (the right view, [`right_view`]).
     pub fn predict_maps(&self, left: &Tensor, right: &Tensor, want: MapRequest) -> Result<Maps> {
-        self.predict_maps_guided(left, right, want, None)
+        self.predict_maps_with(left, right, want, &Aids::default())
     }
 
-    /// [`Predictor::predict_maps`] with the left view's pass guided by disparity `hints` of the
-    /// pair's size ([`crate::guidance`]: e.g. SGBM's left-right-checked map). The right view's pass
-    /// (the flipped pair) runs without them: the hints are the left view's.
-    pub fn predict_maps_guided(&self, left: &Tensor, right: &Tensor, want: MapRequest, hints: Option<&Hints>) -> Result<Maps> {
+    /// [`Predictor::predict_maps`] with classical `aids`: the left view's pass guided by disparity
+    /// hints ([`crate::guidance`]: e.g. SGBM's left-right-checked map; the right view's pass, on the
+    /// flipped pair, runs without them: they are the left view's), and the occlusion fill taking
+    /// `fill_with`'s values first.
+    pub fn predict_maps_with(&self, left: &Tensor, right: &Tensor, want: MapRequest, aids: &Aids) -> Result<Maps> {
         let (l, r) = as_pair(left, right)?;
+        let hints = aids.hints.as_ref();
         if let Some(h) = hints {
             let (hs, ls) = (h.disparity().size(), l.size());
             if hs[0] != ls[0] || hs[2..] != ls[2..] {
@@ -390,7 +403,7 @@ impl Predictor {
         let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
         let left = match (&dr, want.fill_occlusions) {
-            (Some(dr), true) => fill_occlusions(&dl, dr)?,
+            (Some(dr), true) => fill_occlusions(&dl, dr, aids.fill_with.as_ref())?,
             _ => dl,
         };
         Ok(Maps { left, right: dr.filter(|_| want.right), confidence })

@@ -1,10 +1,10 @@
 //! `Predictor::predict_maps` gives every map asked for from one call (at most two passes: the pair
 //! and the flipped pair), equal to the single-purpose calls `predict_both` and
 //! `predict_with_confidence`, and nothing that was not asked for; the occlusion fill and the guided
-//! pass (`predict_maps_guided`) on the same real crop.
+//! pass (`predict_maps_with`) on the same real crop.
 
 mod common;
-use smf_stereo::{GuidanceConfig, Hints, MapRequest, Predictor, StereoConfig};
+use smf_stereo::{Aids, GuidanceConfig, Hints, MapRequest, Predictor, StereoConfig};
 use tch::{Device, Tensor};
 
 fn same(a: &Tensor, b: &Tensor) -> bool {
@@ -39,10 +39,15 @@ fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_ta
     let (l, r) = (common::crop(&common::motorcycle("im0.png"), 64, 128), common::crop(&common::motorcycle("im1.png"), 64, 128));
     let (dl, dr) = p.predict_both(&l, &r).unwrap();
     let filled = p.predict_maps(&l, &r, MapRequest { fill_occlusions: true, right: true, ..MapRequest::default() }).unwrap();
-    let (background, share) = smf_core::geometry::occlusion_fill(&dl, &dr, smf_stereo::predictor::OCCLUSION_TOLERANCE_PX).unwrap();
+    let (background, share) = smf_core::geometry::occlusion_fill(&dl, &dr, smf_stereo::predictor::OCCLUSION_TOLERANCE_PX, None).unwrap();
     assert!(share > 0.0 && share < 1.0, "an untrained network fails the check at some pixels, not all: {share}");
     let want = smf_core::geometry::median_filter(&background, smf_stereo::predictor::MEDIAN_SIZE).unwrap();
     assert!(same(&filled.left, &want) && same(filled.right.as_ref().unwrap(), &dr));
+    // a map to fill from: the failed pixels take its values (here a constant 3 px) before the median
+    let three = Tensor::full([1, 64, 128], 3.0, (tch::Kind::Float, Device::Cpu));
+    let from_map = p.predict_maps_with(&l, &r, MapRequest { fill_occlusions: true, ..MapRequest::default() }, &Aids { fill_with: Some(three.shallow_clone()), ..Aids::default() }).unwrap();
+    let (with_map, _) = smf_core::geometry::occlusion_fill(&dl, &dr, 1.0, Some(&three)).unwrap();
+    assert!(same(&from_map.left, &smf_core::geometry::median_filter(&with_map, 5).unwrap()) && !same(&from_map.left, &filled.left));
     // before the median, the pixels that pass keep the network's value
     let (e, in_view) = smf_core::geometry::left_right_error(&dl, &dr).unwrap();
     let kept = e.le(1.0).logical_and(&in_view.gt(0.5)).squeeze_dim(1);
@@ -58,11 +63,11 @@ fn the_guided_pass_reaches_the_volumes_and_is_the_identity_under_a_flat_modulati
     // hints at 20 px on the left half of the crop, none (inf) on the right half
     let map = Tensor::full([1, 64, 128], 20.0, (tch::Kind::Float, Device::Cpu));
     let _ = map.narrow(2, 64, 64).fill_(f64::INFINITY);
-    let guided = |cfg| p.predict_maps_guided(&l, &r, MapRequest::default(), Some(&Hints::new(&map, cfg).unwrap())).unwrap().left;
+    let guided = |cfg| p.predict_maps_with(&l, &r, MapRequest::default(), &Aids { hints: Some(Hints::new(&map, cfg).unwrap()), ..Aids::default() }).unwrap().left;
     let moved = (guided(GuidanceConfig::default()) - &plain).abs().max().double_value(&[]);
     assert!(moved > 0.1, "the hints must reach the cost volumes (prediction moved {moved} px)");
     // k = 1 and c → ∞ multiply every volume by 1: the paper's network exactly
     assert!(same(&guided(GuidanceConfig { k: 1.0, c: 1e6 }), &plain));
-    let wrong = Hints::new(&map.narrow(2, 0, 100), GuidanceConfig::default()).unwrap();
-    assert!(p.predict_maps_guided(&l, &r, MapRequest::default(), Some(&wrong)).is_err(), "hints of another size are refused");
+    let wrong = Aids { hints: Some(Hints::new(&map.narrow(2, 0, 100), GuidanceConfig::default()).unwrap()), ..Aids::default() };
+    assert!(p.predict_maps_with(&l, &r, MapRequest::default(), &wrong).is_err(), "hints of another size are refused");
 }

@@ -225,6 +225,10 @@ pub struct EvalConfig {
     /// (`output=network`). Not part of the paper; off by default.
     #[serde(default)]
     pub fill_occlusions: bool,
+    /// With `fill_occlusions`: the classical map (`<left stem><suffix>`, e.g. `.sgbm.pfm`) whose
+    /// values the pixels that fail the left-right check take first; the background fills the rest.
+    #[serde(default)]
+    pub fill_with: Option<String>,
 }
 
 /// The score `keep_best` ranks evaluations by (lower is better for both).
@@ -428,6 +432,9 @@ impl TrainConfig {
         }
         if self.group_lr_mult.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
             return Err("group_lr_mult must be finite and non-negative".into());
+        }
+        if let Some(ev) = self.eval.as_ref().filter(|e| e.fill_with.is_some() && !e.fill_occlusions) {
+            return Err(format!("eval.fill_with needs eval.fill_occlusions = true (evaluation {:?})", ev.name));
         }
         if let Some(ev) = self.eval.as_ref().filter(|e| e.best_by == BestBy::Photometric && !e.label_free) {
             return Err(format!("eval.best_by = \"photometric\" needs eval.label_free = true (evaluation {:?})", ev.name));

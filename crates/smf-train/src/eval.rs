@@ -63,32 +63,55 @@ fn both_views(model: &SmFormer, sample: &StereoSample, device: Device) -> Result
     Ok([l, r, d_left, d_right])
 }
 
-/// One sample's output map, and with `fill` the network's own map before the occlusion fill;
-/// with `label_free` its label-free numbers (of the network's two views).
-fn sample_maps(model: &SmFormer, sample: &StereoSample, device: Device, label_free: bool, fill: bool) -> Result<(Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>)> {
-    if !(label_free || fill) {
+/// What [`evaluate`] computes besides the ground-truth metrics.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EvalRun<'a> {
+    /// At most this many samples (all when `None`).
+    pub max_images: Option<usize>,
+    /// Also the label-free numbers (needed for a set without ground truth).
+    pub label_free: bool,
+    /// A classical method's map suffix to score the network against (label-free).
+    pub reference: Option<&'a str>,
+    /// Score the map after the occlusion fill ([`fill_occlusions`]), the network's own beside it.
+    pub fill_occlusions: bool,
+    /// With `fill_occlusions`: the classical map (suffix) the failed pixels take first.
+    pub fill_with: Option<&'a str>,
+}
+
+/// One sample's output map, and with the occlusion fill the network's own map before it; with
+/// `label_free` its label-free numbers (of the network's two views).
+fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSample, device: Device, run: &EvalRun) -> Result<(Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>)> {
+    if !(run.label_free || run.fill_occlusions) {
         return Ok((predict_sample(model, sample, device)?, None, None));
     }
     let [l, r, d_left, d_right] = both_views(model, sample, device)?;
-    let free = label_free.then(|| smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)).transpose()?;
-    if !fill {
+    let free = run.label_free.then(|| smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)).transpose()?;
+    if !run.fill_occlusions {
         return Ok((to_vec(&d_left)?, None, free));
     }
-    Ok((to_vec(&fill_occlusions(&d_left, &d_right)?)?, Some(to_vec(&d_left)?), free))
+    let fallback = match run.fill_with {
+        Some(suffix) => {
+            let m = reference_map(data, i, sample, suffix, Holes::Kept)?;
+            Some(Tensor::f_from_slice(&m.data)?.f_view([1, m.height as i64, m.width as i64])?)
+        }
+        None => None,
+    };
+    Ok((to_vec(&fill_occlusions(&d_left, &d_right, fallback.as_ref())?)?, Some(to_vec(&d_left)?), free))
 }
 
-/// Score `model` on up to `max_images` samples of `data` (all of them when `None`) at full size,
-/// against their ground truth, and with `label_free` also by the label-free numbers and, given
-/// `reference` (a classical method's map suffix), against that method's maps; a set without ground
-/// truth needs `label_free`. With `fill_occlusions` the output is the network's map after the
-/// occlusion fill ([`fill_occlusions`]), and the network's own map is scored too.
-pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, max_images: Option<usize>, label_free: bool, reference: Option<&str>, fill_occlusions: bool) -> Result<Evaluation> {
-    let n = max_images.map_or(data.len(), |m| m.min(data.len()));
+/// Score `model` on up to `run.max_images` samples of `data` at full size, against their ground
+/// truth, and with `run.label_free` also by the label-free numbers and, given `run.reference` (a
+/// classical method's map suffix), against that method's maps; a set without ground truth needs
+/// `label_free`. With `run.fill_occlusions` the output is the network's map after the occlusion
+/// fill ([`fill_occlusions`]), and the network's own map is scored too.
+pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, run: &EvalRun) -> Result<Evaluation> {
+    let (label_free, reference, fill_occlusions) = (run.label_free, run.reference, run.fill_occlusions);
+    let n = run.max_images.map_or(data.len(), |m| m.min(data.len()));
     let (mut total, mut with_gt, mut free, mut network) = (Metrics::default(), 0usize, Vec::new(), Metrics::default());
     let (mut first, mut against, mut against_filled) = (None, reference.map(|_| Metrics::default()), reference.map(|_| Metrics::default()));
     for i in 0..n {
         let sample = data.get(i)?;
-        let (pred, raw, m) = sample_maps(model, &sample, device, label_free, fill_occlusions)?;
+        let (pred, raw, m) = sample_maps(model, data, i, &sample, device, run)?;
         free.extend(m);
         match sample.disparity.as_ref() {
             Some(gt) => {
@@ -196,13 +219,13 @@ mod tests {
         let vs = tch::nn::VarStore::new(Device::Cpu);
         let model = SmFormer::build(&vs, &StereoConfig::preset("tiny").unwrap()).unwrap();
         let data = SyntheticDataset::new(SyntheticConfig { length: 1, ..SyntheticConfig::test_scene(128, 64, 24.0, None, 3) }).unwrap();
-        let plain = evaluate(&model, &data, Device::Cpu, None, false, None, false).unwrap();
-        let filled = evaluate(&model, &data, Device::Cpu, None, true, None, true).unwrap();
+        let plain = evaluate(&model, &data, Device::Cpu, &EvalRun::default()).unwrap();
+        let filled = evaluate(&model, &data, Device::Cpu, &EvalRun { label_free: true, fill_occlusions: true, ..EvalRun::default() }).unwrap();
         let (p, n) = (plain.metrics.unwrap(), filled.network_metrics.unwrap());
         assert_eq!((p.epe(), p.bad2()), (n.epe(), n.bad2()), "the network's own line is the plain evaluation");
         let sample = data.get(0).unwrap();
         let [_, _, dl, dr] = both_views(&model, &sample, Device::Cpu).unwrap();
-        let want = evaluate_map(&to_vec(&fill_occlusions(&dl, &dr).unwrap()).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
+        let want = evaluate_map(&to_vec(&fill_occlusions(&dl, &dr, None).unwrap()).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
         let got = filled.metrics.unwrap();
         assert_eq!((got.epe(), got.bad2()), (want.epe(), want.bad2()));
         assert!(filled.label_free.is_some() && plain.network_metrics.is_none());

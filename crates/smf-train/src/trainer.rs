@@ -6,7 +6,7 @@ use crate::checkpoint::{load, CheckpointDir, RunState};
 use crate::config::{StageConfig, TrainConfig};
 use crate::config_changes::resume_changes;
 use crate::run_lock::RunLock;
-use crate::eval::{evaluate, Holes};
+use crate::eval::{evaluate, EvalRun, Holes};
 use crate::log::{read_jsonl, MetricsLog};
 use crate::network::TrainNet;
 use crate::optim::AdamW;
@@ -551,7 +551,8 @@ impl Trainer {
         }
         let data = ev.data.open()?;
         let reference = ev.reference.as_ref().filter(|r| r.enabled && ev.label_free);
-        let result = evaluate(&self.net.model, data.as_ref(), self.device, ev.max_images, ev.label_free, reference.map(|r| r.suffix.as_str()), ev.fill_occlusions)?;
+        let run = EvalRun { max_images: ev.max_images, label_free: ev.label_free, reference: reference.map(|r| r.suffix.as_str()), fill_occlusions: ev.fill_occlusions, fill_with: ev.fill_with.as_deref() };
+        let result = evaluate(&self.net.model, data.as_ref(), self.device, &run)?;
         let mut rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name});
         if let Some(m) = &result.network_metrics {
             println!("eval {} stage={} output=network epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
