@@ -273,7 +273,8 @@ fn heldout(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
     let (checkpoint, rest) = take_flag(extra, "--checkpoint")?;
-    let checkpoint = checkpoint.map_or_else(|| root().join(SHIPPED), PathBuf::from);
+    // absolute: the config written below resolves relative paths against its own folder
+    let checkpoint = std::path::absolute(checkpoint.map_or_else(|| root().join(SHIPPED), PathBuf::from))?;
     if !checkpoint.is_file() {
         bail!("--checkpoint {}: no such file", checkpoint.display());
     }
