@@ -49,7 +49,8 @@ impl Panel {
     fn y_range(&self) -> std::ops::Range<f64> {
         let ys = self.series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1)).chain(self.references.iter().map(|r| r.1)).map(|v| self.y(v));
         let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), y| (a.min(y), b.max(y)));
-        let pad = ((y1 - y0) * 0.05).max(1e-6);
+        // at least 1 % of the values' size: a flat series keeps readable tick labels
+        let pad = ((y1 - y0) * 0.05).max(y0.abs().max(y1.abs()) * 0.01).max(1e-6);
         (y0 - pad)..(y1 + pad)
     }
 }
@@ -80,8 +81,16 @@ const LOSS_KEYS: [&str; 7] = ["supervised", "total", "photo", "smooth", "contras
 /// agreement with the reference in %; the photometric error; the smoothness).
 pub fn run_figures(records: &[serde_json::Value]) -> Vec<(&'static str, &'static str, Vec<Panel>)> {
     let steps: Vec<serde_json::Value> = records.iter().filter(|r| r.get("x").is_some()).cloned().collect();
+    // one line per method: a resumed run logs its reference again (the last value is drawn)
     let refs = |key: &str| -> Vec<(String, f64)> {
-        records.iter().filter_map(|r| Some((format!("{} {key}", r.get("reference")?.as_str()?), r.get(key)?.as_f64()?))).collect()
+        let mut out: Vec<(String, f64)> = Vec::new();
+        for (name, v) in records.iter().filter_map(|r| Some((format!("{} {key}", r.get("reference")?.as_str()?), r.get(key)?.as_f64()?))) {
+            match out.iter_mut().find(|(n, _)| *n == name) {
+                Some(entry) => entry.1 = v,
+                None => out.push((name, v)),
+            }
+        }
+        out
     };
     let losses = Panel { log_y: true, ..Panel::new("loss", series(&steps, "x", &LOSS_KEYS)) };
     // with `[eval] fill_occlusions`, the network's own map is logged under `network`
@@ -157,6 +166,8 @@ fn draw_panel(area: &Area, panel: &Panel, x: std::ops::Range<f64>, colour: &mut 
         let c = Palette99::pick(*colour).to_rgba();
         *colour += 1;
         chart.draw_series(LineSeries::new(pts.iter().map(|&(px, py)| (px, panel.y(py))), c.stroke_width(2))).map_err(|x| e(&x))?;
+        // a marker at each point: a series of one evaluation is a point, not a line
+        chart.draw_series(pts.iter().map(|&(px, py)| Circle::new((px, panel.y(py)), 3, c.filled()))).map_err(|x| e(&x))?;
         entries.push((name.clone(), c, false));
     }
     for (name, value) in &panel.references {
@@ -252,5 +263,21 @@ mod tests {
         let legend_x = (PANEL.0 - LEGEND_W) as usize;
         let legend_ink = (40..img.height).filter(|&y| (legend_x + 40..img.width).any(|x| dark(x, y))).count();
         assert!(legend_ink > 10, "legend text in its own column");
+    }
+
+    #[test]
+    fn a_reference_logged_twice_is_one_line_and_a_flat_series_gets_a_readable_range() {
+        let recs: Vec<serde_json::Value> = vec![
+            serde_json::json!({"reference": "opencv_sgbm", "epe": 2.0, "bad2": 20.0, "d1": 19.0}),
+            serde_json::json!({"reference": "opencv_sgbm", "epe": 2.5, "bad2": 21.0, "d1": 19.5}),
+            serde_json::json!({"x": 0, "epe": 3.0, "bad2": 25.0, "d1": 20.0, "label_free": {"photometric": 0.108230}}),
+            serde_json::json!({"x": 0, "epe": 3.0, "bad2": 25.0, "d1": 20.0, "label_free": {"photometric": 0.108231}}),
+        ];
+        let figs = run_figures(&recs);
+        let eval = &figs.iter().find(|f| f.0 == "eval.png").unwrap().2;
+        assert_eq!(eval[0].references, vec![("opencv_sgbm epe".to_string(), 2.5)]);
+        let free = &figs.iter().find(|f| f.0 == "label_free.png").unwrap().2;
+        let r = free[1].y_range();
+        assert!(r.end - r.start > 0.002, "{r:?}");
     }
 }
