@@ -128,7 +128,7 @@ pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64, fallbac
 }
 
 /// The `size × size` median of a disparity map `[B, (1,) H, W]` (borders replicated; `size` odd) →
-/// `[B, H, W]`: the last step of MC-CNN's post-processing (Žbontar & LeCun 2016, 5 × 5), which
+/// `[B, H, W]`: the last step of MC-CNN's post-processing (Žbontar & LeCun 2016, there 5 × 5), which
 /// removes the isolated outliers a fill or a mismatch leaves.
 pub fn median_filter(d: &Tensor, size: i64) -> Result<Tensor> {
     if size < 1 || size % 2 == 0 {

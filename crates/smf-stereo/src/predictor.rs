@@ -124,7 +124,7 @@ pub struct MapRequest {
     /// With `confidence`: also from the left-right disagreement (the second pass).
     pub left_right: bool,
     /// Replace the left-view pixels that fail the left-right check (1 px, the second pass) by
-    /// the background beside them, then take the 5 × 5 median ([`fill_occlusions`]); the
+    /// the background beside them, then take the 7 × 7 median ([`fill_occlusions`]); the
     /// confidence stays the network's own.
     pub fill_occlusions: bool,
 }
@@ -133,8 +133,10 @@ pub struct MapRequest {
 /// `disp12MaxDiff = 1`, the check of the classical teacher (scripts/sgbm.py).
 pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
 
-/// The median window of [`MapRequest::fill_occlusions`]: MC-CNN's 5 × 5.
-pub const MEDIAN_SIZE: i64 = 5;
+/// The median window of [`MapRequest::fill_occlusions`]: 7 × 7, where the label-free
+/// photometric error of Motorcycle's filled map is lowest among 1…11 (MC-CNN uses 5 × 5); on the
+/// held-out synthetic scenes bad-2 falls from 1 to 11 (docs/accuracy.md).
+pub const MEDIAN_SIZE: i64 = 7;
 
 /// MC-CNN's post-processing of the left-view disparity `dl` given the right view's `dr`
 /// (`[B, (1,) H, W]`): the pixels that fail the left-right check take `fallback`'s value where it

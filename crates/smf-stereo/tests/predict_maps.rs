@@ -47,7 +47,7 @@ fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_ta
     let three = Tensor::full([1, 64, 128], 3.0, (tch::Kind::Float, Device::Cpu));
     let from_map = p.predict_maps_with(&l, &r, MapRequest { fill_occlusions: true, ..MapRequest::default() }, &Aids { fill_with: Some(three.shallow_clone()), ..Aids::default() }).unwrap();
     let (with_map, _) = smf_core::geometry::occlusion_fill(&dl, &dr, 1.0, Some(&three)).unwrap();
-    assert!(same(&from_map.left, &smf_core::geometry::median_filter(&with_map, 5).unwrap()) && !same(&from_map.left, &filled.left));
+    assert!(same(&from_map.left, &smf_core::geometry::median_filter(&with_map, smf_stereo::predictor::MEDIAN_SIZE).unwrap()) && !same(&from_map.left, &filled.left));
     // before the median, the pixels that pass keep the network's value
     let (e, in_view) = smf_core::geometry::left_right_error(&dl, &dr).unwrap();
     let kept = e.le(1.0).logical_and(&in_view.gt(0.5)).squeeze_dim(1);
