@@ -146,7 +146,9 @@ fn the_readme_rig_commands_run_as_written_outside_the_checkout() {
     let range: f64 = line.split_whitespace().nth(6).unwrap().parse().unwrap();
     println!("{line}");
     assert!(range >= d0 && range <= 64.0, "range {range} px for a plane at {d0:.2} px");
-    assert!(err.contains("teacher: 9 map(s) written, 0 up to date"), "{err}");
+    // nine teacher maps and the held-back pair's, which the main job's occlusion fill reads (`fill_with`)
+    assert!(err.contains("teacher: 10 map(s) written, 0 up to date"), "{err}");
+    assert!(rect.join("val/left/0010.sgbm.pfm").is_file());
     for l in files(&rect.join("left"), "png") {
         let map = read_disparity(l.with_extension("sgbm.pfm")).unwrap();
         let m = median(map.data.clone());
@@ -154,7 +156,7 @@ fn the_readme_rig_commands_run_as_written_outside_the_checkout() {
     }
     // the config's relative paths are its folder's, wherever smf runs
     let (_, err) = run_in(tmp.path(), &["teacher".into(), "--config".into(), s(&rig.join("mine.toml")).into()]);
-    assert!(err.contains("teacher: 0 map(s) written, 9 up to date"), "{err}");
+    assert!(err.contains("teacher: 0 map(s) written, 10 up to date"), "{err}");
 
     // 3. fine-tune: the teacher's maps are there, so no teacher step; a label-free evaluation
     let (out, err) = run_in(&rig, &cmds[2][1..]);

@@ -472,6 +472,12 @@ impl TrainConfig {
             if let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) {
                 jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), &r.suffix, max)?);
             }
+            // the occlusion fill's classical maps, at the fine-tuning teacher's range (the same rig)
+            if let Some(suffix) = ev.fill_with.as_ref().filter(|_| ev.fill_occlusions) {
+                let teacher = self.finetune.as_ref().filter(|f| f.enabled).and_then(|f| f.teacher.as_ref()).filter(|t| t.enabled);
+                let range = teacher.map_or(smf_data::teacher::MaxDisp::Pixels(max), |t| t.max_disp);
+                jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), suffix, range)?);
+            }
         }
         let mut seen = std::collections::HashSet::new();
         jobs.retain(|j| seen.insert(j.out.clone()));
