@@ -72,7 +72,8 @@ pub struct EvalRun<'a> {
     pub label_free: bool,
     /// A classical method's map suffix to score the network against (label-free).
     pub reference: Option<&'a str>,
-    /// Score the map after the occlusion fill ([`fill_occlusions`]), the network's own beside it.
+    /// Score the map after the occlusion fill ([`fill_occlusions`]), the network's own beside it
+    /// (samples with ground truth only: the label-free numbers are the network's own).
     pub fill_occlusions: bool,
     /// With `fill_occlusions`: the classical map (suffix) the failed pixels take first.
     pub fill_with: Option<&'a str>,
@@ -81,12 +82,14 @@ pub struct EvalRun<'a> {
 /// One sample's output map, and with the occlusion fill the network's own map before it; with
 /// `label_free` its label-free numbers (of the network's two views).
 fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSample, device: Device, run: &EvalRun) -> Result<(Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>)> {
-    if !(run.label_free || run.fill_occlusions) {
+    // the fill changes only what is scored against ground truth: without it, the network's map
+    let fill = run.fill_occlusions && sample.disparity.is_some();
+    if !(run.label_free || fill) {
         return Ok((predict_sample(model, sample, device)?, None, None));
     }
     let [l, r, d_left, d_right] = both_views(model, sample, device)?;
     let free = run.label_free.then(|| smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)).transpose()?;
-    if !run.fill_occlusions {
+    if !fill {
         return Ok((to_vec(&d_left)?, None, free));
     }
     let fallback = match run.fill_with {
