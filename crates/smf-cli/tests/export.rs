@@ -3,7 +3,8 @@
 //! itself on the default photo-textured synthetic scene, then here on a real Motorcycle crop), and
 //! its ONNX conversion, checked by `smf export` on that real crop (`--check-left/--check-right`),
 //! reproduces it under onnxruntime. An export that departs from `smf infer` is refused with both
-//! numbers and leaves no file; bad sizes, check pairs and outputs are clear errors.
+//! numbers and leaves no file; bad sizes, check pairs and outputs are clear errors. The README's
+//! TorchScript and ONNX snippets run as written on the exported files.
 
 mod common;
 
@@ -28,6 +29,21 @@ fn check(model: &std::path::Path, p: &Pair, reference: &std::path::Path) -> Hash
 fn no_leftovers(dir: &std::path::Path) {
     let left: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with(".smf-export")).collect();
     assert!(left.is_empty(), "temporary files left: {left:?}");
+}
+
+/// The `python -c "…"` snippets of the README's "Deploy" section, in order (TorchScript, ONNX).
+fn readme_python_snippets() -> Vec<String> {
+    let text = std::fs::read_to_string(smf_core::workspace_root().join("README.md")).unwrap();
+    let deploy = &text[text.find("## Deploy").expect("no Deploy section")..];
+    let deploy = &deploy[..deploy[3..].find("\n## ").map_or(deploy.len(), |i| i + 3)];
+    deploy.split("python -c \"").skip(1).map(|rest| rest[..rest.find('"').expect("unclosed snippet")].lines().map(str::trim_start).collect::<Vec<_>>().join("\n")).collect()
+}
+
+/// Run a README snippet with the `.venv`'s Python in `dir`; its stdout.
+fn run_snippet(dir: &std::path::Path, code: &str) -> String {
+    let out = std::process::Command::new(smf_core::reference::python()).arg("-c").arg(code).current_dir(dir).output().unwrap();
+    assert!(out.status.success(), "README snippet failed:\n{code}\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn num(m: &HashMap<String, String>, k: &str) -> f64 {
@@ -64,6 +80,14 @@ fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
         assert!(num(&m, "max_abs_err") <= 0.05, "{m:?}");
     }
     no_leftovers(&p.dir);
+
+    // the README's snippets, verbatim, on files named as there (left.png / right.png: the crop)
+    std::fs::copy(&ts, p.dir.join("smformer.pt")).unwrap();
+    std::fs::copy(&onnx, p.dir.join("smformer.onnx")).unwrap();
+    let snippets = readme_python_snippets();
+    assert_eq!(snippets.len(), 2, "the TorchScript and ONNX snippets: {snippets:?}");
+    let (ts_out, onnx_out) = (run_snippet(&p.dir, &snippets[0]), run_snippet(&p.dir, &snippets[1]));
+    assert!(ts_out.contains("[1, 128, 256]") && onnx_out.contains("(1, 128, 256)"), "{ts_out} / {onnx_out}");
 }
 
 #[test]
