@@ -56,7 +56,7 @@ impl ClassicalArgs {
                 anyhow::bail!("{flag} {suffix}: {} does not exist (make it with `smf teacher`, or scripts/sgbm.py)", path.display());
             }
             let m = read_classical_map(&path, width, height).with_context(|| format!("reading {} ({flag})", path.display()))?;
-            Ok(Some(Tensor::from_slice(&m.data).view([1, height as i64, width as i64])))
+            Ok(Some(m.tensor()?))
         };
         let hints = map("--hints", &self.hints)?.map(|t| Hints::new(&t, self.config()?).map_err(anyhow::Error::from)).transpose()?;
         Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)? })

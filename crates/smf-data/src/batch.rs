@@ -157,3 +157,10 @@ impl Image {
         Ok(Tensor::f_from_slice(&self.to_chw())?.f_view([3, self.height as i64, self.width as i64])?)
     }
 }
+
+impl crate::DisparityMap {
+    /// `[1, H, W]` float tensor (CPU) of the values as stored (invalid pixels keep theirs, e.g. +inf).
+    pub fn tensor(&self) -> Result<Tensor> {
+        Ok(Tensor::f_from_slice(&self.data)?.f_view([1, self.height as i64, self.width as i64])?)
+    }
+}

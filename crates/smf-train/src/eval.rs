@@ -92,13 +92,7 @@ fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSa
     if !fill {
         return Ok((to_vec(&d_left)?, None, free));
     }
-    let fallback = match run.fill_with {
-        Some(suffix) => {
-            let m = reference_map(data, i, sample, suffix, Holes::Kept)?;
-            Some(Tensor::f_from_slice(&m.data)?.f_view([1, m.height as i64, m.width as i64])?)
-        }
-        None => None,
-    };
+    let fallback = run.fill_with.map(|suffix| reference_map(data, i, sample, suffix, Holes::Kept)?.tensor()).transpose()?;
     Ok((to_vec(&fill_occlusions(&d_left, &d_right, fallback.as_ref())?)?, Some(to_vec(&d_left)?), free))
 }
 
