@@ -1,12 +1,14 @@
 //! Classical aids around the paper's network in `smf infer` and `smf eval`, each off by default:
 //! `--fill-occlusions` (the network's own left-right check and the KITTI devkit's background
 //! interpolation of the pixels that fail it, [`smf_core::geometry::occlusion_fill`]; with
-//! `--fill-with SUFFIX` a classical map's values first) and
+//! `--fill-with SUFFIX` a classical map's values first, and with `--arbitrate` where the census
+//! cost prefers it over the network's, [`smf_core::census::arbitrate`]) and
 //! `--hints SUFFIX` (guided stereo matching, Poggi et al. CVPR 2019, [`smf_stereo::guidance`], with
 //! a classical matcher's map next to each left image — `<stem><SUFFIX>`, the file `smf teacher`
 //! (OpenCV SGBM, left-right checked) writes as `<stem>.sgbm.pfm`).
 
 use anyhow::{Context, Result};
+use smf_core::census::Arbitration;
 use smf_data::teacher::{read_classical_map, teacher_path};
 use smf_data::Dataset;
 use smf_stereo::{Aids, GuidanceConfig, Hints, Tensor};
@@ -24,6 +26,12 @@ pub struct ClassicalArgs {
     /// teacher`) where it has one; the background fills the rest.
     #[arg(long, value_name = "SUFFIX", requires = "fill_occlusions")]
     pub fill_with: Option<String>,
+    /// With --fill-occlusions --fill-with: where the network passes its check but the map differs
+    /// from it by more than 1 px, the census matching cost on the pair decides (7 × 7 census, 5 × 5
+    /// mean): the pixel takes the map's value when that costs 8 less than the network's
+    /// ([`smf_core::census::arbitrate`]); then the fill and the median as without.
+    #[arg(long, requires_all = ["fill_occlusions", "fill_with"])]
+    pub arbitrate: bool,
     /// Guide the network with the disparity map next to each left image named `<stem><SUFFIX>`
     /// (e.g. `.sgbm.pfm`, written by `smf teacher`): its cost volumes are sharpened around the
     /// map's values (guided stereo matching); holes (inf, 0, negative) leave a pixel unguided.
@@ -59,7 +67,7 @@ impl ClassicalArgs {
             Ok(Some(m.tensor()?))
         };
         let hints = map("--hints", &self.hints)?.map(|t| Hints::new(&t, self.config()?).map_err(anyhow::Error::from)).transpose()?;
-        Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)? })
+        Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)?, arbitrate: self.arbitrate.then(Arbitration::default) })
     }
 
     /// `, occlusions filled, guided by .sgbm.pfm hints` (empty without aids), for table titles.
@@ -70,6 +78,9 @@ impl ClassicalArgs {
         }
         if let Some(f) = &self.fill_with {
             s.push_str(&format!(" from {f} first"));
+        }
+        if self.arbitrate {
+            s.push_str(" (census-arbitrated)");
         }
         if let Some(h) = &self.hints {
             s.push_str(&format!(", guided by {h} hints (k={}, c={})", self.guidance_k, self.guidance_c));

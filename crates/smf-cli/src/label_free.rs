@@ -45,7 +45,7 @@ pub fn summary(n: usize, m: &LabelFreeMetrics) -> String {
 /// Run `smf eval --label-free`.
 pub fn run(a: &EvalArgs) -> Result<()> {
     if a.classical.fill_occlusions || a.classical.hints.is_some() {
-        anyhow::bail!("--label-free scores the network's own left and right views; --fill-occlusions and --hints change the left view only (leave them out)");
+        anyhow::bail!("--label-free scores the network's own left and right views; --fill-occlusions (with --fill-with, --arbitrate) and --hints change the left view only (leave them out)");
     }
     let (ds, model_args) = pairs_of(a)?;
     if ds.len() == 0 {

@@ -1,6 +1,7 @@
 //! The classical aids of `smf infer` / `smf eval` on a real Motorcycle crop: `--fill-occlusions`
 //! writes the library's occlusion-filled map (the network's left-right check + the devkit's
-//! background interpolation, a median) and `smf eval` scores it, with `--fill-with` a map's values first; `--hints SUFFIX` reads the map beside the
+//! background interpolation, a median) and `smf eval` scores it, with `--fill-with` a map's values
+//! first and `--arbitrate` its census arbitration; `--hints SUFFIX` reads the map beside the
 //! left image and changes the prediction; a missing hints file and `--label-free` with an aid are
 //! refused naming the problem.
 
@@ -72,6 +73,11 @@ fn eval_scores_the_filled_map_and_label_free_refuses_the_aids() {
     let (from_gt, _) = ok(&[&args[..], &["--fill-occlusions", "--fill-with", ".gt.pfm"]].concat());
     let bad2 = |table: &str| table.lines().last().unwrap().split_whitespace().nth(3).unwrap().parse::<f64>().unwrap();
     assert!(bad2(&from_gt) < bad2(&filled), "{from_gt}\n{filled}");
+    let (arbitrated, _) = ok(&[&args[..], &["--fill-occlusions", "--fill-with", ".gt.pfm", "--arbitrate"]].concat());
+    assert!(arbitrated.contains("from .gt.pfm first (census-arbitrated)"), "{arbitrated}");
+    let o = smf(&[&args[..], &["--fill-occlusions", "--arbitrate"]].concat());
+    assert!(!o.status.success() && stderr(&o).contains("--fill-with"), "--arbitrate needs a map to arbitrate against: {}", stderr(&o));
+    fails(&[&args[..], &["--label-free", "--fill-occlusions", "--fill-with", ".gt.pfm", "--arbitrate"]].concat(), &["--label-free", "--arbitrate"]);
     let o = smf(&[&args[..], &["--fill-with", ".gt.pfm"]].concat());
     assert!(!o.status.success() && stderr(&o).contains("--fill-occlusions"), "--fill-with alone is a usage error: {}", stderr(&o));
     fails(&[&args[..], &["--label-free", "--fill-occlusions"]].concat(), &["--label-free", "--fill-occlusions"]);

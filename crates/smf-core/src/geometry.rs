@@ -93,6 +93,13 @@ fn extrapolate_ends(v: &mut [f32]) {
     }
 }
 
+/// The left-view pixels `[B, H, W]` (bool, on `d_left`'s device) that pass the left-right check
+/// against `d_right` (`[B, (1,) H, W]` each): error at most `tolerance` px, match inside the right view.
+pub fn left_right_pass(d_left: &Tensor, d_right: &Tensor, tolerance: f64) -> Result<Tensor> {
+    let (e, in_view) = left_right_error(d_left, d_right)?;
+    Ok(e.f_le(tolerance)?.f_logical_and(&in_view.f_gt(0.5)?)?.f_squeeze_dim(1)?)
+}
+
 /// The left-view disparity `d_left` `[B, (1,) H, W]` with every pixel that fails the left-right
 /// check against `d_right` (error above `tolerance` px, or a match outside the right view)
 /// replaced: by `fallback`'s value where given and valid (`[B, (1,) H, W]`, e.g. a classical
@@ -102,11 +109,21 @@ fn extrapolate_ends(v: &mut [f32]) {
 /// post-processing, Žbontar & LeCun 2016). A pixel the interpolation cannot reach keeps its
 /// prediction. Returns `[B, H, W]` on `d_left`'s device, and the share of pixels that failed.
 pub fn occlusion_fill(d_left: &Tensor, d_right: &Tensor, tolerance: f64, fallback: Option<&Tensor>) -> Result<(Tensor, f64)> {
-    let (e, in_view) = left_right_error(d_left, d_right)?;
-    let keep = e.f_le(tolerance)?.f_logical_and(&in_view.f_gt(0.5)?)?.f_squeeze_dim(1)?.to_device(tch::Device::Cpu);
+    fill_failed(d_left, &left_right_pass(d_left, d_right, tolerance)?, fallback)
+}
+
+/// [`occlusion_fill`] given the pixels to keep, `keep` `[B, H, W]` (bool: [`left_right_pass`],
+/// less those a census arbitration, [`crate::census::arbitrate`], gives to `fallback`): every
+/// other pixel takes `fallback`'s value, else the background's. Returns the map and the share of
+/// pixels replaced.
+pub fn fill_failed(d_left: &Tensor, keep: &Tensor, fallback: Option<&Tensor>) -> Result<(Tensor, f64)> {
     let cpu = |t: &Tensor, what: &str| -> Result<Tensor> { Ok(with_channel(what, t)?.f_squeeze_dim(1)?.f_to_kind(tch::Kind::Float)?.to_device(tch::Device::Cpu)) };
     let d = cpu(d_left, "left disparity")?;
     let s = d.size();
+    if keep.size() != s {
+        return Err(Error::shape("pixels to keep", format!("{s:?} like the left disparity"), keep.size()));
+    }
+    let keep = keep.f_to_kind(tch::Kind::Bool)?.to_device(tch::Device::Cpu);
     let fallback = fallback.map(|f| cpu(f, "fallback disparity")).transpose()?;
     if let Some(f) = fallback.as_ref().filter(|f| f.size() != s) {
         return Err(Error::shape("fallback disparity", format!("{s:?} like the left disparity"), f.size()));

@@ -1,9 +1,11 @@
 //! smf-core: what every smformer-rs crate shares — errors, device selection, typed configs,
 //! checkpoint reading with key remapping, crash-safe writes and tensor helpers (padding,
-//! disparity warping, stereo geometry, ImageNet normalisation), plus the [`Backbone`] trait.
+//! disparity warping, stereo geometry, ImageNet normalisation, the census matching cost), plus the
+//! [`Backbone`] trait.
 
 pub mod autocast;
 pub mod backbone;
+pub mod census;
 pub mod checkpoint;
 pub mod config;
 pub mod cpu;

@@ -7,6 +7,7 @@ use crate::model::SmFormer;
 use crate::config::StereoConfig;
 use crate::forward::infer_guided;
 use crate::guidance::Hints;
+use smf_core::census::Arbitration;
 use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
 use smf_core::geometry::{left_right_error, right_view};
 use smf_core::{Error, Result};
@@ -143,8 +144,35 @@ pub const MEDIAN_SIZE: i64 = 7;
 /// has one (e.g. SGBM's map), else the background beside them
 /// ([`smf_core::geometry::occlusion_fill`]), then a [`MEDIAN_SIZE`]² median → `[B, H, W]`.
 pub fn fill_occlusions(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>) -> Result<Tensor> {
-    let (filled, _) = smf_core::geometry::occlusion_fill(dl, dr, OCCLUSION_TOLERANCE_PX, fallback)?;
-    smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)
+    Ok(fill_occlusions_arbitrated(dl, dr, fallback, None)?.0)
+}
+
+/// The pair and the rule of a census arbitration ([`fill_occlusions_arbitrated`]).
+#[derive(Debug)]
+pub struct Arbiter<'a> {
+    /// Left image `[B, 3, H, W]` (or `[3, H, W]`) RGB in 0..1.
+    pub left: &'a Tensor,
+    /// Right image, the same size.
+    pub right: &'a Tensor,
+    /// Margin, windows and least difference ([`Arbitration::default`]: the main job's).
+    pub rule: Arbitration,
+}
+
+/// [`fill_occlusions`] with, given `arbiter`, a census arbitration first: the pixels that pass
+/// the left-right check but where `fallback` (then required) differs from `dl` and matches the
+/// pair at a lower census cost ([`smf_core::census::arbitrate`]) take `fallback`'s value like the
+/// failed ones. Returns the map and the share of pixels arbitrated to `fallback` (0 without).
+pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>) -> Result<(Tensor, f64)> {
+    let mut keep = smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX)?;
+    let mut share = 0.0;
+    if let Some(a) = arbiter {
+        let fill = fallback.ok_or_else(|| Error::invalid("census arbitration", "needs a classical map to fill from (fill_with / --fill-with)"))?;
+        let take = smf_core::census::arbitrate(a.left, a.right, dl, fill, &a.rule, Some(&keep))?.f_to_device(keep.device())?;
+        share = take.f_to_kind(Kind::Double)?.f_mean(Kind::Double)?.double_value(&[]);
+        keep = keep.f_logical_and(&take.f_logical_not()?)?;
+    }
+    let (filled, _) = smf_core::geometry::fill_failed(dl, &keep, fallback)?;
+    Ok((smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)?, share))
 }
 
 /// Classical help for one [`Predictor::predict_maps_with`] call, each of the pair's size.
@@ -155,6 +183,9 @@ pub struct Aids {
     /// With [`MapRequest::fill_occlusions`]: a map `[B, H, W]` (px; not finite or ≤ 0 = none)
     /// whose values the pixels that fail the left-right check take before the background does.
     pub fill_with: Option<Tensor>,
+    /// With `fill_with`: arbitrate, by the census cost on the pair, the pixels that pass the
+    /// check but where `fill_with` disagrees ([`fill_occlusions_arbitrated`]).
+    pub arbitrate: Option<Arbitration>,
 }
 
 /// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
@@ -390,7 +421,7 @@ impl Predictor {
     /// [`Predictor::predict_maps`] with classical `aids`: the left view's pass guided by disparity
     /// hints ([`crate::guidance`]: e.g. SGBM's left-right-checked map; the right view's pass, on the
     /// flipped pair, runs without them: they are the left view's), and the occlusion fill taking
-    /// `fill_with`'s values first.
+    /// `fill_with`'s values first, after a census arbitration with `arbitrate`.
     pub fn predict_maps_with(&self, left: &Tensor, right: &Tensor, want: MapRequest, aids: &Aids) -> Result<Maps> {
         let (l, r) = as_pair(left, right)?;
         let hints = aids.hints.as_ref();
@@ -405,7 +436,10 @@ impl Predictor {
         let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
         let left = match (&dr, want.fill_occlusions) {
-            (Some(dr), true) => fill_occlusions(&dl, dr, aids.fill_with.as_ref())?,
+            (Some(dr), true) => {
+                let arbiter = aids.arbitrate.map(|rule| Arbiter { left: &l, right: &r, rule });
+                fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref())?.0
+            }
             _ => dl,
         };
         Ok(Maps { left, right: dr.filter(|_| want.right), confidence })

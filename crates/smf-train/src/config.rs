@@ -229,6 +229,11 @@ pub struct EvalConfig {
     /// values the pixels that fail the left-right check take first; the background fills the rest.
     #[serde(default)]
     pub fill_with: Option<String>,
+    /// With `fill_occlusions` and `fill_with`: where the network passes its check but that map
+    /// differs by more than 1 px, the census matching cost on the pair decides which value the
+    /// pixel keeps ([`smf_core::census::arbitrate`], margin 8); the record gets the share arbitrated.
+    #[serde(default)]
+    pub arbitrate: bool,
 }
 
 /// The score `keep_best` ranks evaluations by (lower is better for both).
@@ -432,6 +437,9 @@ impl TrainConfig {
         }
         if self.group_lr_mult.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
             return Err("group_lr_mult must be finite and non-negative".into());
+        }
+        if let Some(ev) = self.eval.as_ref().filter(|e| e.arbitrate && !(e.fill_occlusions && e.fill_with.is_some())) {
+            return Err(format!("eval.arbitrate needs eval.fill_occlusions = true and eval.fill_with (the classical map it arbitrates; evaluation {:?})", ev.name));
         }
         if let Some(ev) = self.eval.as_ref().filter(|e| e.fill_with.is_some() && !e.fill_occlusions) {
             return Err(format!("eval.fill_with needs eval.fill_occlusions = true (evaluation {:?})", ev.name));
@@ -709,5 +717,19 @@ mod tests {
         let (n, warning) = capped_threads(64, 2);
         assert_eq!(n, 2);
         assert!(warning.unwrap().contains("threads = 64"));
+    }
+
+    #[test]
+    fn the_census_arbitration_needs_the_fill_and_its_map() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("arbitrate.toml");
+        std::fs::write(&p, "extends = \"default\"\n").unwrap();
+        let ev = TrainConfig::load(Some(&p)).unwrap().eval.unwrap();
+        assert!(ev.arbitrate && ev.fill_occlusions && ev.fill_with.is_some(), "the main job arbitrates");
+        std::fs::write(&p, "extends = \"default\"\n[eval]\nfill_occlusions = false\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("eval.arbitrate needs eval.fill_occlusions = true and eval.fill_with"), "{err}");
+        std::fs::write(&p, "extends = \"default\"\n[eval]\narbitrate = false\nfill_occlusions = false\n").unwrap();
+        assert!(TrainConfig::load(Some(&p)).unwrap_err().to_string().contains("eval.fill_with needs"));
     }
 }

@@ -7,7 +7,7 @@ use smf_data::metrics::{evaluate_map, EvalOptions, Metrics};
 use smf_data::{Dataset, Image, StereoSample};
 use smf_losses::LabelFreeMetrics;
 use smf_stereo::forward::infer;
-use smf_stereo::predictor::{fill_occlusions, to_vec};
+use smf_stereo::predictor::{fill_occlusions_arbitrated, to_vec, Arbiter};
 use smf_stereo::SmFormer;
 use tch::{Device, Tensor};
 
@@ -35,6 +35,8 @@ pub struct Evaluation {
     pub against_filled_reference: Option<Metrics>,
     /// With the occlusion fill: the network's own map scored the same way, before the fill.
     pub network_metrics: Option<Metrics>,
+    /// With the census arbitration: the mean share of pixels it gave to the classical map.
+    pub arbitrated: Option<f64>,
 }
 
 /// Which form of a classical method's stored map to use.
@@ -72,44 +74,55 @@ pub struct EvalRun<'a> {
     pub label_free: bool,
     /// A classical method's map suffix to score the network against (label-free).
     pub reference: Option<&'a str>,
-    /// Score the map after the occlusion fill ([`fill_occlusions`]), the network's own beside it
+    /// Score the map after the occlusion fill ([`fill_occlusions_arbitrated`]), the network's own beside it
     /// (samples with ground truth only: the label-free numbers are the network's own).
     pub fill_occlusions: bool,
     /// With `fill_occlusions`: the classical map (suffix) the failed pixels take first.
     pub fill_with: Option<&'a str>,
+    /// With `fill_with`: the census arbitration of the pixels that pass the check first
+    /// ([`smf_core::census::arbitrate`], its default rule).
+    pub arbitrate: bool,
 }
 
+/// One sample's maps ([`sample_maps`]): the output, the network's own before the occlusion fill,
+/// the label-free numbers, the share of pixels the census arbitration gave to the classical map.
+type SampleMaps = (Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>, Option<f64>);
+
 /// One sample's output map, and with the occlusion fill the network's own map before it; with
-/// `label_free` its label-free numbers (of the network's two views).
-fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSample, device: Device, run: &EvalRun) -> Result<(Vec<f32>, Option<Vec<f32>>, Option<LabelFreeMetrics>)> {
+/// `label_free` its label-free numbers (of the network's two views), with the arbitration its share.
+fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSample, device: Device, run: &EvalRun) -> Result<SampleMaps> {
     // the fill changes only what is scored against ground truth: without it, the network's map
     let fill = run.fill_occlusions && sample.disparity.is_some();
     if !(run.label_free || fill) {
-        return Ok((predict_sample(model, sample, device)?, None, None));
+        return Ok((predict_sample(model, sample, device)?, None, None, None));
     }
     let [l, r, d_left, d_right] = both_views(model, sample, device)?;
     let free = run.label_free.then(|| smf_losses::label_free_metrics(&l, &r, &d_left, &d_right)).transpose()?;
     if !fill {
-        return Ok((to_vec(&d_left)?, None, free));
+        return Ok((to_vec(&d_left)?, None, free, None));
     }
     let fallback = run.fill_with.map(|suffix| reference_map(data, i, sample, suffix, Holes::Kept)?.tensor()).transpose()?;
-    Ok((to_vec(&fill_occlusions(&d_left, &d_right, fallback.as_ref())?)?, Some(to_vec(&d_left)?), free))
+    let arbiter = run.arbitrate.then(|| Arbiter { left: &l, right: &r, rule: smf_core::census::Arbitration::default() });
+    let (filled, share) = fill_occlusions_arbitrated(&d_left, &d_right, fallback.as_ref(), arbiter.as_ref())?;
+    Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free, arbiter.map(|_| share)))
 }
 
 /// Score `model` on up to `run.max_images` samples of `data` at full size, against their ground
 /// truth, and with `run.label_free` also by the label-free numbers and, given `run.reference` (a
 /// classical method's map suffix), against that method's maps; a set without ground truth needs
 /// `label_free`. With `run.fill_occlusions` the output is the network's map after the occlusion
-/// fill ([`fill_occlusions`]), and the network's own map is scored too.
+/// fill ([`fill_occlusions_arbitrated`]), and the network's own map is scored too.
 pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, run: &EvalRun) -> Result<Evaluation> {
     let (label_free, reference, fill_occlusions) = (run.label_free, run.reference, run.fill_occlusions);
     let n = run.max_images.map_or(data.len(), |m| m.min(data.len()));
     let (mut total, mut with_gt, mut free, mut network) = (Metrics::default(), 0usize, Vec::new(), Metrics::default());
     let (mut first, mut against, mut against_filled) = (None, reference.map(|_| Metrics::default()), reference.map(|_| Metrics::default()));
+    let mut arbitrated = Vec::new();
     for i in 0..n {
         let sample = data.get(i)?;
-        let (pred, raw, m) = sample_maps(model, data, i, &sample, device, run)?;
+        let (pred, raw, m, share) = sample_maps(model, data, i, &sample, device, run)?;
         free.extend(m);
+        arbitrated.extend(share);
         match sample.disparity.as_ref() {
             Some(gt) => {
                 total.add(&evaluate_map(&pred, gt, None, &EvalOptions::default())?);
@@ -133,7 +146,7 @@ pub fn evaluate(model: &SmFormer, data: &dyn Dataset, device: Device, run: &Eval
         }
     }
     let network_metrics = (fill_occlusions && with_gt > 0).then_some(network);
-    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against, against_filled_reference: against_filled, network_metrics })
+    Ok(Evaluation { metrics: (with_gt > 0).then_some(total), label_free: label_free.then(|| LabelFreeMetrics::mean(&free)), first, against_reference: against, against_filled_reference: against_filled, network_metrics, arbitrated: (!arbitrated.is_empty()).then(|| arbitrated.iter().sum::<f64>() / arbitrated.len() as f64) })
 }
 
 /// The classical method's stored map of sample `i` (`<left stem><suffix>`), at the sample's size,
@@ -208,6 +221,7 @@ pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: impl Int
 mod tests {
     use super::*;
     use smf_data::synthetic::{SyntheticConfig, SyntheticDataset};
+    use smf_stereo::predictor::fill_occlusions;
     use smf_stereo::StereoConfig;
 
     #[test]

@@ -551,7 +551,7 @@ impl Trainer {
         }
         let data = ev.data.open()?;
         let reference = ev.reference.as_ref().filter(|r| r.enabled && ev.label_free);
-        let run = EvalRun { max_images: ev.max_images, label_free: ev.label_free, reference: reference.map(|r| r.suffix.as_str()), fill_occlusions: ev.fill_occlusions, fill_with: ev.fill_with.as_deref() };
+        let run = EvalRun { max_images: ev.max_images, label_free: ev.label_free, reference: reference.map(|r| r.suffix.as_str()), fill_occlusions: ev.fill_occlusions, fill_with: ev.fill_with.as_deref(), arbitrate: ev.arbitrate };
         let result = evaluate(&self.net.model, data.as_ref(), self.device, &run)?;
         let mut rec = serde_json::json!({"stage": stage.name(), "step": state.step, "eval": ev.name});
         if let Some(m) = &result.network_metrics {
@@ -562,6 +562,9 @@ impl Trainer {
             let output = if ev.fill_occlusions { " output=occlusion_filled" } else { "" };
             println!("eval {} stage={}{output} epe={:.3} bad2={:.2} d1={:.2}", ev.name, stage.name(), m.epe(), m.bad2(), m.d1());
             (rec["epe"], rec["bad2"], rec["d1"]) = (m.epe().into(), m.bad2().into(), m.d1().into());
+        }
+        if let Some(share) = result.arbitrated {
+            rec["arbitrated"] = share.into(); // the census arbitration's share of pixels
         }
         if let Some(f) = &result.label_free {
             // agreement with the reference method where it has values (no ground truth involved)
