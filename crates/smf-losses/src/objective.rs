@@ -143,6 +143,19 @@ pub struct Objective {
     pub values: Vec<(&'static str, f64)>,
 }
 
+impl Objective {
+    /// This objective plus `weight` × `other`'s total, `other`'s value recorded as `name` and the
+    /// total updated (a term outside §3.5's sum, e.g. the fine-tuning's replay).
+    pub fn plus(mut self, name: &'static str, weight: f64, other: &Objective) -> Result<Objective> {
+        self.total = self.total.f_add(&other.total.f_mul_scalar(weight)?)?;
+        let value = other.values.iter().find(|(k, _)| *k == "total").map_or(f64::NAN, |v| v.1);
+        self.values.retain(|(k, _)| *k != "total");
+        self.values.push((name, value));
+        self.values.push(("total", self.total.f_double_value(&[])?));
+        Ok(self)
+    }
+}
+
 impl LossTerms {
     /// §3.5: `λ1·L_photo + λ2·L_s + λ3·L_flc + λ4·L_ild` (+ `λ_t·L_teacher`) with `weights`; at
     /// least one term is needed.

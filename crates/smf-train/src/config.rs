@@ -66,6 +66,30 @@ pub struct StageConfig {
     /// needs native bf16 (AVX512_BF16 or AMX-BF16; [`TrainConfig::check_precision`]).
     #[serde(default, skip_serializing_if = "Precision::is_fp32")]
     pub precision: Precision,
+    /// Fine-tuning: labelled scenes replayed beside the unlabelled data, against forgetting
+    /// (`[finetune.replay]`; not the paper's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayConfig>,
+}
+
+/// Experience replay during fine-tuning (`[finetune.replay]`; not in the paper): each step adds
+/// `weight` × the pre-training's supervised loss on one batch of labelled scenes (the synthetic
+/// ones the network was pre-trained on, new draws) to the self-supervised objective, so that the
+/// adaptation to one unlabelled scene keeps what the network knew (rehearsal against catastrophic
+/// forgetting; Robins 1995, and as in continual adaptation of stereo networks).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// Labelled data (its ground truth is the supervision).
+    pub data: DataSpec,
+    /// Weight of the supervised term in the step's objective.
+    #[serde(default = "unit")]
+    pub weight: f64,
+    /// Samples per step.
+    #[serde(default = "one_sample")]
+    pub batch_size: usize,
+    /// Random crop `[height, width]` (multiples of 32).
+    pub crop: [usize; 2],
 }
 
 /// The arithmetic of a stage's forward passes (`[<stage>] precision`).
@@ -137,6 +161,22 @@ impl StageConfig {
     }
 }
 
+impl ReplayConfig {
+    /// A positive finite weight, at least one sample, crops of multiples of 32.
+    fn validate(&self, stage: &str) -> std::result::Result<(), String> {
+        if !(self.weight.is_finite() && self.weight > 0.0) {
+            return Err(format!("{stage}.replay.weight = {}: must be finite and positive (leave [{stage}.replay] out for none)", self.weight));
+        }
+        if self.batch_size == 0 {
+            return Err(format!("{stage}.replay.batch_size must be at least 1"));
+        }
+        if self.crop.iter().any(|c| *c == 0 || c % 32 != 0) {
+            return Err(format!("{stage}.replay.crop must be multiples of 32, got {:?}", self.crop));
+        }
+        Ok(())
+    }
+}
+
 /// A stage's periodic tasks in steps ([`StageConfig::every`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Every {
@@ -181,6 +221,14 @@ fn one() -> Cadence {
 fn a_tenth() -> Cadence {
     Cadence::Fraction(0.1)
 }
+fn unit() -> f64 {
+    1.0
+}
+
+fn one_sample() -> usize {
+    1
+}
+
 fn two() -> usize {
     2
 }
@@ -400,7 +448,8 @@ impl TrainConfig {
         let stages = [("pretrain", &self.pretrain), ("finetune", &self.finetune)];
         let data = stages.into_iter().filter_map(|(n, s)| s.as_ref().filter(|s| s.enabled).map(|s| (n, &s.data)));
         let eval = self.eval.as_ref().filter(|e| e.enabled).map(|e| ("eval", &e.data));
-        for (section, spec) in data.chain(eval) {
+        let replay = self.finetune.as_ref().filter(|s| s.enabled).and_then(|s| s.replay.as_ref()).map(|r| ("finetune.replay", &r.data));
+        for (section, spec) in data.chain(eval).chain(replay) {
             wanted.extend(spec.paths().into_iter().map(|(key, path)| (format!("{section}.data.{key}"), path, true)));
         }
         let missing: Vec<String> = wanted.into_iter().filter(|(_, p, dir)| !if *dir { p.is_dir() } else { p.is_file() }).map(|(k, p, dir)| self.missing_line(&k, &p, dir)).collect();
@@ -426,6 +475,12 @@ impl TrainConfig {
             if s.batch_size == 0 || s.steps == 0 {
                 return Err(format!("{name}: steps and batch_size must be at least 1"));
             }
+            if let Some(r) = &s.replay {
+                r.validate(name)?;
+            }
+        }
+        if self.pretrain.as_ref().is_some_and(|s| s.replay.is_some()) {
+            return Err("pretrain.replay: replay is for fine-tuning ([finetune.replay]); pre-training is supervised already".into());
         }
         if self.threads > MAX_THREADS {
             return Err(format!("threads = {}: more than {MAX_THREADS} libtorch threads is never useful (0 = libtorch's default, else at most the core count)", self.threads));
@@ -641,6 +696,31 @@ mod tests {
     }
 
     /// A section switched off needs none of its other keys.
+    #[test]
+    fn a_replay_resolves_its_paths_and_is_refused_where_it_cannot_work() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("replay.toml");
+        let write = |extra: &str| std::fs::write(&p, format!("extends = \"default\"\n{extra}\n[finetune.replay]\nweight = 0.5\ncrop = [128, 320]\n[finetune.replay.data]\nkind = \"synthetic\"\ntextures = \"tex\"\n")).unwrap();
+        write("");
+        let c = TrainConfig::load(Some(&p)).unwrap();
+        let r = c.finetune.as_ref().and_then(|f| f.replay.clone()).expect("replay");
+        assert_eq!((r.weight, r.batch_size, r.crop), (0.5, 1, [128, 320]));
+        let smf_data::spec::DataSpec::Synthetic(s) = &r.data else { panic!("{:?}", r.data) };
+        assert_eq!(s.textures.as_deref(), Some(dir.path().join("tex").as_path()));
+        let err = c.check_paths().unwrap_err().to_string();
+        assert!(err.contains(&format!("finetune.replay.data.textures = {}: no such directory (from {})", dir.path().join("tex").display(), p.display())), "{err}");
+        let synthetic = "kind = \"synthetic\"";
+        for (text, want) in [
+            (format!("[finetune.replay]\nweight = 0.0\ncrop = [128, 320]\n[finetune.replay.data]\n{synthetic}"), "finetune.replay.weight = 0: must be finite and positive"),
+            (format!("[finetune.replay]\ncrop = [100, 320]\n[finetune.replay.data]\n{synthetic}"), "finetune.replay.crop must be multiples of 32"),
+            (format!("[pretrain.replay]\ncrop = [128, 320]\n[pretrain.replay.data]\n{synthetic}"), "pretrain.replay: replay is for fine-tuning"),
+        ] {
+            std::fs::write(&p, format!("extends = \"default\"\n{text}\n")).unwrap();
+            let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+            assert!(err.contains(want), "{text}: {err}");
+        }
+    }
+
     #[test]
     fn a_disabled_section_may_be_incomplete() {
         let dir = tempfile::tempdir().unwrap();

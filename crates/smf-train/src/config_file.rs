@@ -126,6 +126,10 @@ fn resolve_paths(table: &mut toml::Table, dir: &Path, origin: &Path, origins: &m
         if let Some(data) = table.get_mut(section).and_then(|s| s.get_mut("data")).and_then(toml::Value::as_table_mut) {
             resolve_data(data, &format!("{section}.data"), dir, origin, origins);
         }
+        let replay = table.get_mut(section).and_then(|s| s.get_mut("replay")).and_then(|r| r.get_mut("data"));
+        if let Some(data) = replay.and_then(toml::Value::as_table_mut) {
+            resolve_data(data, &format!("{section}.replay.data"), dir, origin, origins);
+        }
     }
 }
 

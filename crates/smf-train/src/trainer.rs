@@ -272,26 +272,44 @@ impl Trainer {
         crate::optim::for_network(&self.cfg, &self.net)
     }
 
+    /// Shuffled, cropped, whole batches of this rank's share, seeded by the run's seed and `stream`.
+    fn loader_config(&self, batch_size: usize, crop: [usize; 2], stream: u64, workers: usize) -> LoaderConfig {
+        LoaderConfig {
+            batch_size,
+            crop: Some(crop),
+            shuffle: true,
+            seed: self.cfg.seed.wrapping_mul(2).wrapping_add(stream),
+            workers,
+            prefetch: 4,
+            drop_last: true,
+            rank: self.rank_and_world().0,
+            world_size: self.rank_and_world().1,
+        }
+    }
+
     fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {
         let mut data = cfg.data.open()?;
         if let Some(t) = cfg.teacher.as_ref().filter(|t| t.enabled) {
             data = std::sync::Arc::new(smf_data::teacher::TeacherDataset::new(data, t.clone())?);
         }
-        let lc = LoaderConfig {
-            batch_size: cfg.batch_size,
-            crop: Some(cfg.crop),
-            shuffle: true,
-            seed: self.cfg.seed.wrapping_mul(2).wrapping_add(stage as u64),
-            workers: cfg.workers,
-            prefetch: 4,
-            drop_last: true,
-            rank: self.rank_and_world().0,
-            world_size: self.rank_and_world().1,
-        };
+        let lc = self.loader_config(cfg.batch_size, cfg.crop, stage as u64, cfg.workers);
         let augment = (stage == Stage::Finetune).then(|| self.cfg.augment.clone());
         let loader = Loader::new(data, lc, augment)?;
         let (aug, stage) = (self.cfg.augment.clone(), cfg.clone());
         Ok(loader.with_occlusion_schedule(move |step| aug.occlusion_ratio(stage.occlusion_progress(step))))
+    }
+
+    /// Fine-tuning's replay batches ([`crate::config::ReplayConfig`]) from the one `step` steps in:
+    /// one batch a step, so a resumed run replays exactly what an uninterrupted one would.
+    fn replay(&self, stage: Stage, cfg: &StageConfig, step: u64) -> Result<Option<Replay>> {
+        let Some(r) = cfg.replay.as_ref().filter(|_| stage == Stage::Finetune) else { return Ok(None) };
+        let loader = Loader::new(r.data.open()?, self.loader_config(r.batch_size, r.crop, 7, 1), None)?;
+        let per_epoch = loader.batches_per_epoch() as u64;
+        if per_epoch == 0 {
+            return Err(Error::invalid("finetune.replay.data", format!("fewer samples than replay.batch_size = {}", r.batch_size)));
+        }
+        let stream = loader.stream(Position { epoch: step / per_epoch, batch: (step % per_epoch) as usize });
+        Ok(Some(Replay { weight: r.weight, _loader: loader, stream }))
     }
 
     fn queue(&self) -> Result<KeyQueue> {
@@ -351,6 +369,7 @@ impl Trainer {
         let state = restored.unwrap_or_else(|| self.fresh_state(stage));
         let loader = self.loader(stage, cfg)?;
         let stream = loader.stream(Position { epoch: state.epoch, batch: state.batch_in_epoch as usize });
+        let replay = self.replay(stage, cfg, state.step)?;
         Ok(StageRun {
             guard: SkipGuard::new(cfg.steps - state.step.min(cfg.steps)),
             bar: self.progress(stage, cfg.steps, state.step),
@@ -360,6 +379,7 @@ impl Trainer {
             state,
             loader,
             stream,
+            replay,
             ran: 0,
             timer: std::time::Instant::now(),
         })
@@ -371,8 +391,13 @@ impl Trainer {
         let t_wait = std::time::Instant::now();
         let batch = run.stream.next().ok_or_else(|| Error::invalid("loader", "ended"))??;
         let pos = run.loader.position_after(&batch);
+        let replay = match run.replay.as_mut() {
+            Some(r) => Some((r.weight, r.stream.next().ok_or_else(|| Error::invalid("replay loader", "ended"))??)),
+            None => None,
+        };
         let t_step = std::time::Instant::now();
-        let result = self.step(stage, cfg, &run.state, &batch, &mut run.opt, &mut run.queue)?;
+        let inputs = StepInputs { batch: &batch, replay: replay.as_ref().map(|(w, b)| (*w, b)) };
+        let result = self.step(stage, cfg, &run.state, inputs, &mut run.opt, &mut run.queue)?;
         self.steps_done.fetch_add(1, Ordering::SeqCst);
         let record = result.record(t_step - t_wait, t_step.elapsed());
         run.state.skipped_in_a_row = if result.applied { 0 } else { run.state.skipped_in_a_row + 1 };
@@ -430,10 +455,11 @@ impl Trainer {
         stage: Stage,
         cfg: &StageConfig,
         state: &RunState,
-        batch: &smf_data::batch::Batch,
+        inputs: StepInputs<'_>,
         opt: &mut AdamW,
         queue: &mut KeyQueue,
     ) -> Result<StepResult> {
+        let batch = inputs.batch;
         // all randomness of the step derives from (seed, stage, step): resume is exact
         let step_seed = self.cfg.seed.wrapping_mul(1_000_003).wrapping_add(state.step).wrapping_add((stage as u64) << 40);
         tch::manual_seed(step_seed as i64);
@@ -459,7 +485,11 @@ impl Trainer {
                 let teacher = cfg.teacher.as_ref().filter(|t| t.enabled).and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
                 let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, cfg.batchnorm.is_batch(), &mut rng)?;
                 record.insert("valid_fraction".into(), out.valid_fraction);
-                (out.objective, Some(out.new_keys))
+                let objective = match inputs.replay {
+                    Some((weight, rb)) => out.objective.plus("replay", weight, &self.replay_objective(rb, cfg)?)?,
+                    None => out.objective,
+                };
+                (objective, Some(out.new_keys))
             }
         }) };
         let (objective, new_keys) = smf_core::autocast::maybe(self.device, cfg.precision.autocast(), forward)?;
@@ -486,6 +516,13 @@ impl Trainer {
             queue.enqueue(&keys.f_to_kind(tch::Kind::Float)?)?;
         }
         Ok(result)
+    }
+
+    /// The pre-training's supervised objective on a replay batch (its ground truth).
+    fn replay_objective(&self, rb: &smf_data::batch::Batch, cfg: &StageConfig) -> Result<smf_losses::Objective> {
+        let tb = rb.to_tensors(self.device)?;
+        let gt = tb.disparity.as_ref().ok_or_else(|| Error::invalid(&rb.names[0], "a replay sample needs ground-truth disparity"))?;
+        steps::supervised(&self.net, Pair { left: &tb.left, right: &tb.right }, &gt.squeeze_dim(1), &self.cfg.losses, cfg.batchnorm.is_batch())
     }
 
     fn log_step(&mut self, stage: Stage, cfg: &StageConfig, state: &RunState, record: &HashMap<String, f64>, it_s: f64) -> Result<()> {
@@ -625,7 +662,22 @@ impl Trainer {
 
 /// A stage in progress ([`Trainer::run_stage`]): its optimiser, key queue, position, data stream
 /// and skip guard, the steps this process ran, and the report so far.
+/// What one step trains on: the stage's batch and, when fine-tuning replays, the replay weight and batch.
+#[derive(Clone, Copy)]
+struct StepInputs<'a> {
+    batch: &'a smf_data::batch::Batch,
+    replay: Option<(f64, &'a smf_data::batch::Batch)>,
+}
+
+/// Fine-tuning's replay stream ([`Trainer::replay`]).
+struct Replay {
+    weight: f64,
+    _loader: Loader,
+    stream: Stream,
+}
+
 struct StageRun {
+    replay: Option<Replay>,
     opt: AdamW,
     queue: KeyQueue,
     state: RunState,

@@ -56,7 +56,7 @@ fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &C
                 assert_eq!(Some(x), b.get(key), "step {i}: {key} differs after resume");
             }
         }
-        for term in ["photo", "smooth", "contrastive", "disparity_difference", "supervised"] {
+        for term in ["photo", "smooth", "contrastive", "disparity_difference", "supervised", "replay"] {
             assert_eq!(a.get(term), b.get(term), "step {i}: {term}");
         }
     }
@@ -69,6 +69,25 @@ fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &C
 fn resuming_reproduces_the_uninterrupted_losses() {
     let _one = serial();
     resume_is_exact(config, CpuInfo::current());
+}
+
+/// Fine-tuning with a replay of labelled synthetic scenes (`[finetune.replay]`): the supervised
+/// term is logged as `replay` at every fine-tuning step, is part of the total, and comes back
+/// exactly on resume (the replay stream restarts at the resumed step's batch).
+#[test]
+fn fine_tuning_with_replay_resumes_exactly() {
+    let _one = serial();
+    let replay = "[finetune.replay]\nweight = 0.5\ncrop = [64, 128]\n[finetune.replay.data]\nkind = \"synthetic\"\nwidth = 160\nheight = 96\nmax_disparity = 30.0\nseed = 9\nlength = 8\n[eval]";
+    let make = |dir: &std::path::Path, out: &str| config_with(dir, out, |t| t.replacen("[eval]", replay, 1));
+    let full = resume_is_exact(make, CpuInfo::current());
+    let fine = losses(&full, Stage::Finetune);
+    assert!(fine.iter().all(|r| r["replay"].is_finite() && r["replay"] > 0.0), "{fine:?}");
+    let dir = tempfile::tempdir().unwrap();
+    let plain = losses(&run(config(dir.path(), "plain"), false, None, CpuInfo::current()), Stage::Finetune);
+    assert!(plain.iter().all(|r| !r.contains_key("replay")));
+    // the same first fine-tuning batch and weights: the total differs by 0.5 × the replay term
+    let (a, b) = (&fine[0], &plain[0]);
+    assert!((a["total"] - b["total"] - 0.5 * a["replay"]).abs() < 1e-4 * a["total"].abs().max(1.0), "{a:?} vs {b:?}");
 }
 
 /// Both stages in bf16: this machine's CPU is refused unless it has native bf16 (naming the
