@@ -49,7 +49,7 @@ impl Arbitration {
         if self.window < 1 || self.window % 2 == 0 {
             return bad("window", format!("{}: must be odd and positive", self.window));
         }
-        if !(self.margin.is_finite() && self.margin >= 0.0) || !(self.min_difference.is_finite() && self.min_difference >= 0.0) {
+        if !(self.margin.is_finite() && self.margin >= 0.0 && self.min_difference.is_finite() && self.min_difference >= 0.0) {
             return bad("margin", format!("{} / difference {}: must be finite and non-negative", self.margin, self.min_difference));
         }
         Ok(())
