@@ -24,10 +24,10 @@ const NUMERICAL: [(&str, &str); 10] = [
 ];
 
 /// The part `cargo xtask test` runs every time: the predictor and CLI against library, which an
-/// AVX-512 machine showed to depend on kernels and threads. CFNet's official-layout test is in the
-/// full matrix only: at `default`@1 its 4-thread pass moves 3.4 % of the final eval map against a
-/// 2 % bound where PyTorch's own map does not move (docs/reliability.md, open).
-const CHEAP: [(&str, &str); 2] = [("smf-stereo", "predictor_tiny"), ("smf-cli", "infer")];
+/// AVX-512 machine showed to depend on kernels and threads, and CFNet's official layout, which
+/// `default`@1 showed to depend on ours summing as PyTorch does (docs/reliability.md; 2.5 to 3.5
+/// minutes per cell on a 2-core AVX2 machine).
+const CHEAP: [(&str, &str); 3] = [("smf-stereo", "predictor_tiny"), ("smf-stereo", "cfnet_official"), ("smf-cli", "infer")];
 
 /// One cell of the matrix: ATen's kernel set and the intra-op thread count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,7 +8,7 @@ use crate::config::CostConfig;
 use crate::features::FeaturePyramid;
 use crate::guidance::Hints;
 use crate::hourglass::{Hourglass, HourglassUp};
-use crate::layers::{channels_last_3d, Classifier, DoubleConv3d};
+use crate::layers::{channels_last_3d, pytorch_kernels, Classifier, DoubleConv3d};
 use crate::output::StereoOutput;
 use crate::regression::{disparity_values, regress, soft_argmax, variance};
 use crate::sampler::{sample_stage, Uncertainty};
@@ -211,8 +211,19 @@ impl CostHead {
     }
 
     /// [`CostHead::forward_maps`] with every cost volume modulated by disparity `hints` at the
-    /// input's size ([`crate::guidance`]; `None`: the paper's network).
+    /// input's size ([`crate::guidance`]; `None`: the paper's network). In PyTorch's default layout
+    /// (`channels_last = false`) the 3-D convolutions run on PyTorch's own kernels
+    /// ([`pytorch_kernels`]), so that the head reproduces PyTorch's numbers.
     pub fn forward_guided(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool, maps: bool, hints: Option<&Hints>) -> Result<StereoOutput> {
+        let run = || self.guided(fl, fr, size, train, maps, hints);
+        if self.cfg.channels_last {
+            run()
+        } else {
+            pytorch_kernels(run)
+        }
+    }
+
+    fn guided(&self, fl: &FeaturePyramid, fr: &FeaturePyramid, size: [i64; 2], train: bool, maps: bool, hints: Option<&Hints>) -> Result<StereoOutput> {
         self.check(fl, fr, size)?;
         let [h, w] = size;
         let residual = |pre: &DoubleConv3d, res: &DoubleConv3d, v: Tensor| {

@@ -124,13 +124,38 @@ impl Conv {
     }
 }
 
+thread_local! {
+    /// Set by [`pytorch_kernels`]: no depth/width swap ([`swap_depth_and_width`]).
+    static PYTORCH_KERNELS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Run `f` with every 3-D convolution on the kernel PyTorch itself picks for it (no depth/width
+/// swap), so that the head in PyTorch's default layout reproduces PyTorch's numbers: oneDNN and
+/// the im2col kernel sum in different orders, and in the cascade a rounding difference can move an
+/// integer disparity hypothesis.
+pub fn pytorch_kernels<T>(f: impl FnOnce() -> T) -> T {
+    with_flag(&PYTORCH_KERNELS, f)
+}
+
+/// Run `f` with the thread-local `flag` set, then restore it.
+pub(crate) fn with_flag<T>(flag: &'static std::thread::LocalKey<std::cell::Cell<bool>>, f: impl FnOnce() -> T) -> T {
+    let before = flag.with(|c| c.replace(true));
+    let out = f();
+    flag.with(|c| c.set(before));
+    out
+}
+
 /// PyTorch's CPU convolution picks its slow im2col kernel (`slow_conv3d`, up to 7× slower than
 /// oneDNN forward and backward) for a float batch of one whose `C·D·H` is at most 20480 (torch 2.11,
 /// `ConvParams::use_mkldnn`): CFNet's cost volumes at batch 1 (fine-tuning, inference) all are.
 /// The test does not look at W, so when `C·W·H` is above the limit the volume is run with D and W
-/// swapped (and the kernel with them): the same convolution, on the fast kernel.
+/// swapped (and the kernel with them): the same convolution, on the fast kernel (except inside
+/// [`pytorch_kernels`]).
 fn swap_depth_and_width(x: &Tensor) -> bool {
     const NATIVE_MAX: i64 = 20480;
+    if PYTORCH_KERNELS.with(std::cell::Cell::get) {
+        return false;
+    }
     let size = x.size();
     let [n, c, d, h, w] = size[..] else { return false };
     x.device() == tch::Device::Cpu && x.kind() == Kind::Float && n == 1 && c * d * h <= NATIVE_MAX && c * w * h > NATIVE_MAX
@@ -357,6 +382,8 @@ mod tests {
         tch::manual_seed(3);
         let x = Tensor::randn([1, 8, 6, 32, 112], (Kind::Float, Device::Cpu)).set_requires_grad(true);
         assert!(swap_depth_and_width(&x), "8·6·32 ≤ 20480 < 8·112·32");
+        assert!(!pytorch_kernels(|| swap_depth_and_width(&x)), "PyTorch's layout keeps PyTorch's kernel");
+        assert!(swap_depth_and_width(&x), "and only inside");
         assert!(!swap_depth_and_width(&Tensor::zeros([2, 8, 6, 32, 112], (Kind::Float, Device::Cpu))), "batch 2 is already fast");
         assert!(!swap_depth_and_width(&Tensor::zeros([1, 8, 6, 32, 8], (Kind::Float, Device::Cpu))), "nothing to gain");
         for spec in [ConvSpec::d3(8, 4, 3, 1, 1), ConvSpec::d3(8, 4, 3, 2, 1), ConvSpec::up3(8, 4)] {

@@ -16,16 +16,18 @@ pub struct Uncertainty<'a> {
 }
 
 /// `(μ − (γ+1)σ − β, μ + (γ+1)σ + β)`, each ×2 and bilinearly upsampled (align_corners) to `size`.
+/// Summed left to right as CFNet writes it: a range edge rounded otherwise can move a hypothesis.
 pub fn uncertainty_range(mean: &Tensor, std: &Tensor, u: &Uncertainty, size: [i64; 2]) -> (Tensor, Tensor) {
-    let half = (u.gamma + 1.0) * std + u.beta;
+    let scaled = (u.gamma + 1.0) * std;
     let up = |t: Tensor| (t * 2.0).upsample_bilinear2d(size, true, None, None);
-    (up(mean - &half), up(mean + half))
+    (up(mean - &scaled - u.beta), up(mean + scaled + u.beta))
 }
 
 /// CFNet's `generate_search_range`: widen `[lo, hi]` symmetrically to span at least `span`
-/// disparities, then clamp both ends to `[0, top]`.
+/// disparities (`(span − hi + lo) / 2` each side, in CFNet's order), then clamp both ends to
+/// `[0, top]`.
 pub fn search_range(lo: &Tensor, hi: &Tensor, span: f64, top: f64) -> (Tensor, Tensor) {
-    let widen = (-(hi - lo) + span).clamp_min(0.0) / 2.0;
+    let widen = (-hi + span + lo).clamp_min(0.0) / 2.0;
     ((lo - &widen).clamp(0.0, top), (hi + widen).clamp(0.0, top))
 }
 

@@ -68,8 +68,10 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     println!("parity cfnet_eval_channels_last_pred1_s2 fraction_within_0.01px={close:.5}");
     // 0.964 on 2026-12-17 (a fresh .venv; with or without the batch-1 depth/width swap of
     // layers.rs), 0.941 after the gwc volume became a per-plane loop (same products and means,
-    // another rounding of a few), above 0.99 before: the share depends on where this random
-    // network's hypotheses sit on a rounding edge, not on the maths, which pred2_s4 pins to 1e-3.
+    // another rounding of a few), above 0.99 before; since the loop sums as CFNet does
+    // (2026-12-20) 0.941 plain, 0.957 at default@2, 0.993 at default@1: the share depends on
+    // where this random network's hypotheses sit on a rounding edge, not on the maths, which
+    // pred2_s4 pins to 1e-3.
     // Where PyTorch's own final map moves more between thread counts, that share is allowed twice.
     let own = within(&refs, 0.01);
     println!("parity cfnet_eval_pytorch_pred1_s2 fraction_within_0.01px_across_threads={own:.5}");

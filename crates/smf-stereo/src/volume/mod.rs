@@ -39,10 +39,7 @@ thread_local! {
 /// (it does not follow `out=` writes into views of an uninitialised volume, whose values would be
 /// garbage in the traced graph). The same numbers, more memory.
 pub fn functional<T>(f: impl FnOnce() -> T) -> T {
-    let before = FUNCTIONAL.with(|c| c.replace(true));
-    let out = f();
-    FUNCTIONAL.with(|c| c.set(before));
-    out
+    crate::layers::with_flag(&FUNCTIONAL, f)
 }
 
 fn is_functional() -> bool {
@@ -108,12 +105,17 @@ pub fn gwc_volume(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Res
 }
 
 /// CFNet's per-plane loop without per-plane allocations: `[B, C, H, W]` pair → `[B, G, D, H, W]`.
+/// Each plane's products and group means are computed as CFNet computes them, into contiguous
+/// `[B, C, H, W − d]` / `[B, G, H, W − d]` tensors (here prefixes of two reused buffers), and the
+/// means then copied into the volume: ATen's mean sums in an order that depends on the strides it
+/// reduces over and writes to, so a strided product or output would round otherwise.
 fn gwc_planes(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<Tensor> {
     let s = left.size();
     let ([b, c, h, w], opts) = ([s[0], s[1], s[2], s[3]], (left.kind(), left.device()));
     // float32 like the whole-volume path's mean, also for bf16 features under autocast
     let vol = Tensor::f_empty([b, groups, depth, h, w], (Kind::Float, left.device()))?;
-    let scratch = Tensor::f_empty([b, c, h, w], opts)?;
+    let products = Tensor::f_empty([b * c * h * w], opts)?;
+    let means = Tensor::f_empty([b * groups * h * w], (Kind::Float, left.device()))?;
     for d in 0..depth {
         let plane = vol.select(2, d);
         let n = (w - d).max(0);
@@ -123,8 +125,11 @@ fn gwc_planes(left: &Tensor, right: &Tensor, depth: i64, groups: i64) -> Result<
         if n == 0 {
             continue;
         }
-        let prod = left.narrow(3, d, n).f_mul_out(&scratch.narrow(3, 0, n), &right.narrow(3, 0, n))?;
-        let _ = grouped(&prod, groups)?.f_mean_out(&plane.narrow(3, d, n), [2i64].as_slice(), false, Kind::Float)?;
+        let prod = products.narrow(0, 0, b * c * h * n).f_view([b, c, h, n])?;
+        let prod = left.narrow(3, d, n).f_mul_out(&prod, &right.narrow(3, 0, n))?;
+        let mean = means.narrow(0, 0, b * groups * h * n).f_view([b, groups, h, n])?;
+        let mean = grouped(&prod, groups)?.f_mean_out(&mean, [2i64].as_slice(), false, Kind::Float)?;
+        copy_into(&plane.narrow(3, d, n), &mean)?;
     }
     Ok(vol)
 }
@@ -258,6 +263,24 @@ mod tests {
                 let unmatched = fast.narrow(2, depth - 1, 1).narrow(4, 0, (depth - 1).min(10));
                 assert_eq!(unmatched.abs().max().double_value(&[]), 0.0, "depth {depth}");
             }
+        }
+    }
+
+    /// Every plane of the loop is CFNet's `groupwise_correlation` of the shifted views to the bit,
+    /// for the 8-channel groups of CFNet's 1/16 and 1/32 volumes (a strided product or mean rounds
+    /// otherwise), and 0 left of the shift.
+    #[test]
+    fn the_per_plane_loop_is_cfnets_formula_to_the_bit() {
+        tch::manual_seed(4);
+        let opts = (Kind::Float, Device::Cpu);
+        let (w, depth) = (40, 12);
+        let (l, r) = (Tensor::randn([1, 320, 6, w], opts), Tensor::randn([1, 320, 6, w], opts));
+        let vol = gwc_planes(&l, &r, depth, 40).unwrap();
+        for d in 0..depth {
+            let plane = vol.select(2, d);
+            let cfnet = groupwise_correlation(&l.narrow(3, d, w - d), &r.narrow(3, 0, w - d), 40).unwrap();
+            assert!(plane.narrow(3, d, w - d).equal(&cfnet), "plane {d}");
+            assert_eq!(plane.narrow(3, 0, d).abs().sum(Kind::Float).double_value(&[]), 0.0, "plane {d}");
         }
     }
 
