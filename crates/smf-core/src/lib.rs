@@ -20,6 +20,7 @@ pub mod pad;
 pub mod reference;
 pub mod runtime;
 pub mod warp;
+pub mod weighted_median;
 
 pub use backbone::Backbone;
 pub use checkpoint::{Checkpoint, LoadMode, LoadReport, RenameRules};

@@ -8,6 +8,7 @@ use crate::config::StereoConfig;
 use crate::forward::infer_guided;
 use crate::guidance::Hints;
 use smf_core::census::Arbitration;
+use smf_core::weighted_median::WeightedMedian;
 use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
 use smf_core::geometry::{left_right_error, right_view};
 use smf_core::{Error, Result};
@@ -139,12 +140,17 @@ pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
 /// held-out synthetic scenes bad-2 falls from 1 to 11 (docs/accuracy.md).
 pub const MEDIAN_SIZE: i64 = 7;
 
+/// The last step of [`fill_occlusions_arbitrated`] given the left image: the colour-weighted
+/// median ([`smf_core::weighted_median`]) in place of the plain [`MEDIAN_SIZE`]² one, chosen on the
+/// held-out synthetic scenes (docs/accuracy.md, "How each aid was chosen").
+pub const WEIGHTED_MEDIAN: WeightedMedian = WeightedMedian { radius: 7, sigma_colour: 20.0 };
+
 /// MC-CNN's post-processing of the left-view disparity `dl` given the right view's `dr`
 /// (`[B, (1,) H, W]`): the pixels that fail the left-right check take `fallback`'s value where it
 /// has one (e.g. SGBM's map), else the background beside them
 /// ([`smf_core::geometry::occlusion_fill`]), then a [`MEDIAN_SIZE`]² median → `[B, H, W]`.
 pub fn fill_occlusions(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>) -> Result<Tensor> {
-    Ok(fill_occlusions_arbitrated(dl, dr, fallback, None)?.0)
+    Ok(fill_occlusions_arbitrated(dl, dr, fallback, None, None)?.0)
 }
 
 /// The pair and the rule of a census arbitration ([`fill_occlusions_arbitrated`]).
@@ -161,8 +167,10 @@ pub struct Arbiter<'a> {
 /// [`fill_occlusions`] with, given `arbiter`, a census arbitration first: the pixels that pass
 /// the left-right check but where `fallback` (then required) differs from `dl` and matches the
 /// pair at a lower census cost ([`smf_core::census::arbitrate`]) take `fallback`'s value like the
-/// failed ones. Returns the map and the share of pixels arbitrated to `fallback` (0 without).
-pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>) -> Result<(Tensor, f64)> {
+/// failed ones; given the left image `guide` (`[B, 3, H, W]`, RGB in 0…1) the last step is the
+/// [`WEIGHTED_MEDIAN`] guided by it instead of the plain median. Returns the map and the share of
+/// pixels arbitrated to `fallback` (0 without).
+pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>, guide: Option<&Tensor>) -> Result<(Tensor, f64)> {
     let mut keep = smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX)?;
     let mut share = 0.0;
     if let Some(a) = arbiter {
@@ -172,7 +180,11 @@ pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Te
         keep = keep.f_logical_and(&take.f_logical_not()?)?;
     }
     let (filled, _) = smf_core::geometry::fill_failed(dl, &keep, fallback)?;
-    Ok((smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)?, share))
+    let smoothed = match guide {
+        Some(image) => smf_core::weighted_median::weighted_median(&filled, image, &WEIGHTED_MEDIAN)?,
+        None => smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)?,
+    };
+    Ok((smoothed, share))
 }
 
 /// Classical help for one [`Predictor::predict_maps_with`] call, each of the pair's size.
@@ -438,7 +450,7 @@ impl Predictor {
         let left = match (&dr, want.fill_occlusions) {
             (Some(dr), true) => {
                 let arbiter = aids.arbitrate.map(|rule| Arbiter { left: &l, right: &r, rule });
-                fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref())?.0
+                fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref(), Some(&l))?.0
             }
             _ => dl,
         };

@@ -75,16 +75,16 @@ fn the_fill_of_a_map_that_passes_its_check_takes_the_arbitrated_values() {
     let (dl, dr) = (full(D).where_self(&patch().logical_not(), &full(D + 2.0)), full(D + 1.0));
     let arbiter = Arbiter { left: &l, right: &r, rule: Arbitration::default() };
     let centre = |t: &Tensor| t.narrow(1, 20, 8).narrow(2, 56, 32).shallow_clone();
-    let (fixed, share) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), Some(&arbiter)).unwrap();
+    let (fixed, share) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), Some(&arbiter), None).unwrap();
     assert!(share > 0.8 * count(&patch()) as f64 / (H * W) as f64 && share <= count(&patch()) as f64 / (H * W) as f64, "{share}");
     let at_d = |t: &Tensor| t.masked_select(&patch()).eq(D).to_kind(Kind::Double).mean(Kind::Double).double_value(&[]);
     assert!(at_d(&fixed) > 0.8, "{}", at_d(&fixed));
-    let (plain, none) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), None).unwrap();
+    let (plain, none) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), None, None).unwrap();
     assert_eq!((centre(&plain).min().double_value(&[]), none), (D + 2.0, 0.0));
     // a right network map against a fill map wrong on the patch: kept
-    let (kept, share) = fill_occlusions_arbitrated(&full(D), &dr, Some(&dl), Some(&arbiter)).unwrap();
+    let (kept, share) = fill_occlusions_arbitrated(&full(D), &dr, Some(&dl), Some(&arbiter), None).unwrap();
     assert_eq!((centre(&kept).max().double_value(&[]), share), (D, 0.0));
-    let err = fill_occlusions_arbitrated(&dl, &dr, None, Some(&arbiter)).unwrap_err().to_string();
+    let err = fill_occlusions_arbitrated(&dl, &dr, None, Some(&arbiter), None).unwrap_err().to_string();
     assert!(err.contains("census arbitration") && err.contains("fill"), "{err}");
 }
 
@@ -117,7 +117,7 @@ fn the_predictor_arbitrates_with_its_own_two_views() {
     let aids = Aids { fill_with: Some(full(D)), arbitrate: Some(Arbitration::default()), ..Aids::default() };
     let got = p.predict_maps_with(&l, &r, want, &aids).unwrap().left;
     let arbiter = Arbiter { left: &l, right: &r, rule: Arbitration::default() };
-    let (manual, share) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), Some(&arbiter)).unwrap();
+    let (manual, share) = fill_occlusions_arbitrated(&dl, &dr, Some(&full(D)), Some(&arbiter), Some(&l)).unwrap();
     assert!(share > 0.0, "an untrained network is beaten by the true shift somewhere");
     assert!(got.allclose(&manual, 1e-5, 1e-5, false));
     // the option reaches the fill: without a map to arbitrate against it is refused

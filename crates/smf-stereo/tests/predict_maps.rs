@@ -33,7 +33,7 @@ fn one_call_gives_the_maps_of_the_single_purpose_calls() {
 }
 
 #[test]
-fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_takes_the_median() {
+fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_takes_the_weighted_median() {
     tch::manual_seed(0);
     let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
     let (l, r) = (common::crop(&common::motorcycle("im0.png"), 64, 128), common::crop(&common::motorcycle("im1.png"), 64, 128));
@@ -41,13 +41,16 @@ fn the_occlusion_fill_replaces_the_pixels_that_fail_the_left_right_check_then_ta
     let filled = p.predict_maps(&l, &r, MapRequest { fill_occlusions: true, right: true, ..MapRequest::default() }).unwrap();
     let (background, share) = smf_core::geometry::occlusion_fill(&dl, &dr, smf_stereo::predictor::OCCLUSION_TOLERANCE_PX, None).unwrap();
     assert!(share > 0.0 && share < 1.0, "an untrained network fails the check at some pixels, not all: {share}");
-    let want = smf_core::geometry::median_filter(&background, smf_stereo::predictor::MEDIAN_SIZE).unwrap();
+    // the last step is the median weighted by the left image's colours, not the plain one
+    let wm = |d: &Tensor| smf_core::weighted_median::weighted_median(d, &l, &smf_stereo::predictor::WEIGHTED_MEDIAN).unwrap();
+    let want = wm(&background);
+    assert!(!same(&want, &smf_core::geometry::median_filter(&background, smf_stereo::predictor::MEDIAN_SIZE).unwrap()));
     assert!(same(&filled.left, &want) && same(filled.right.as_ref().unwrap(), &dr));
     // a map to fill from: the failed pixels take its values (here a constant 3 px) before the median
     let three = Tensor::full([1, 64, 128], 3.0, (tch::Kind::Float, Device::Cpu));
     let from_map = p.predict_maps_with(&l, &r, MapRequest { fill_occlusions: true, ..MapRequest::default() }, &Aids { fill_with: Some(three.shallow_clone()), ..Aids::default() }).unwrap();
     let (with_map, _) = smf_core::geometry::occlusion_fill(&dl, &dr, 1.0, Some(&three)).unwrap();
-    assert!(same(&from_map.left, &smf_core::geometry::median_filter(&with_map, smf_stereo::predictor::MEDIAN_SIZE).unwrap()) && !same(&from_map.left, &filled.left));
+    assert!(same(&from_map.left, &wm(&with_map)) && !same(&from_map.left, &filled.left));
     // before the median, the pixels that pass keep the network's value
     let (e, in_view) = smf_core::geometry::left_right_error(&dl, &dr).unwrap();
     let kept = e.le(1.0).logical_and(&in_view.gt(0.5)).squeeze_dim(1);
@@ -70,4 +73,35 @@ fn the_guided_pass_reaches_the_volumes_and_is_the_identity_under_a_flat_modulati
     assert!(same(&guided(GuidanceConfig { k: 1.0, c: 1e6 }), &plain));
     let wrong = Aids { hints: Some(Hints::new(&map.narrow(2, 0, 100), GuidanceConfig::default()).unwrap()), ..Aids::default() };
     assert!(p.predict_maps_with(&l, &r, MapRequest::default(), &wrong).is_err(), "hints of another size are refused");
+}
+
+/// The colour-weighted median on the real pair: Motorcycle's ground truth (a 160×256 crop, holes
+/// filled by the devkit's interpolation) with a third of its pixels replaced by noise comes back
+/// closer to the truth than under the plain median of the same window, and at the depth edges
+/// (where the plain median rounds the corners and shifts the steps) by more than elsewhere.
+#[test]
+fn the_weighted_median_keeps_the_real_depth_edges_the_plain_median_smears() {
+    let (h, w) = (160, 256);
+    let img = common::crop(&common::motorcycle("im0.png"), h, w);
+    let gt = smf_data::formats::read_disparity(smf_core::workspace_root().join("data/motorcycle/disp0GT.pfm")).unwrap().tensor().unwrap();
+    let mut truth = Vec::<f32>::try_from(common::crop(&gt, h, w).flatten(0, -1)).unwrap();
+    truth.iter_mut().filter(|v| !(v.is_finite() && **v > 0.0)).for_each(|v| *v = f32::NAN);
+    smf_core::geometry::interpolate_background(&mut truth, w as usize, h as usize).unwrap();
+    let truth = Tensor::from_slice(&truth).view([1, h, w]);
+    tch::manual_seed(1);
+    let noisy = truth.where_self(&Tensor::rand([1, h, w], (tch::Kind::Float, Device::Cpu)).gt(0.33), &(Tensor::rand([1, h, w], (tch::Kind::Float, Device::Cpu)) * 60.0));
+    let wm = smf_stereo::predictor::WEIGHTED_MEDIAN;
+    let weighted = smf_core::weighted_median::weighted_median(&noisy, &img, &wm).unwrap();
+    let plain = smf_core::geometry::median_filter(&noisy, 2 * wm.radius + 1).unwrap();
+    // the edge band: within 3 px of a step of more than 2 px in the truth
+    let step = |a: Tensor, b: Tensor| (a - b).abs().gt(2.0).to_kind(tch::Kind::Float);
+    let dx = step(truth.narrow(2, 1, w - 1), truth.narrow(2, 0, w - 1)).pad([0, 1, 0, 0], "constant", 0.0);
+    let dy = step(truth.narrow(1, 1, h - 1), truth.narrow(1, 0, h - 1)).pad([0, 0, 0, 1], "constant", 0.0);
+    let band = (dx + dy).unsqueeze(1).max_pool2d([7, 7], [1, 1], [3, 3], [1, 1], false).squeeze_dim(1).gt(0.0);
+    let bad = |d: &Tensor, m: &Tensor| (d - &truth).abs().gt(2.0).masked_select(m).to_kind(tch::Kind::Double).mean(tch::Kind::Double).double_value(&[]);
+    let (wb, pb) = (bad(&weighted, &band), bad(&plain, &band));
+    let rest = band.logical_not();
+    let (wr, pr) = (bad(&weighted, &rest), bad(&plain, &rest));
+    eprintln!("bad-2 in the edge band: weighted {wb:.4} plain {pb:.4}; elsewhere weighted {wr:.4} plain {pr:.4}");
+    assert!(wb < pb && pb - wb > pr - wr, "edge band {wb} vs {pb}, elsewhere {wr} vs {pr}");
 }

@@ -103,7 +103,7 @@ fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSa
     }
     let fallback = run.fill_with.map(|suffix| reference_map(data, i, sample, suffix, Holes::Kept)?.tensor()).transpose()?;
     let arbiter = run.arbitrate.then(|| Arbiter { left: &l, right: &r, rule: smf_core::census::Arbitration::default() });
-    let (filled, share) = fill_occlusions_arbitrated(&d_left, &d_right, fallback.as_ref(), arbiter.as_ref())?;
+    let (filled, share) = fill_occlusions_arbitrated(&d_left, &d_right, fallback.as_ref(), arbiter.as_ref(), Some(&l))?;
     Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free, arbiter.map(|_| share)))
 }
 
@@ -221,7 +221,6 @@ pub fn teacher_jobs(data: &dyn Dataset, suffix: &str, default_max_disp: impl Int
 mod tests {
     use super::*;
     use smf_data::synthetic::{SyntheticConfig, SyntheticDataset};
-    use smf_stereo::predictor::fill_occlusions;
     use smf_stereo::StereoConfig;
 
     #[test]
@@ -235,8 +234,9 @@ mod tests {
         let (p, n) = (plain.metrics.unwrap(), filled.network_metrics.unwrap());
         assert_eq!((p.epe(), p.bad2()), (n.epe(), n.bad2()), "the network's own line is the plain evaluation");
         let sample = data.get(0).unwrap();
-        let [_, _, dl, dr] = both_views(&model, &sample, Device::Cpu).unwrap();
-        let want = evaluate_map(&to_vec(&fill_occlusions(&dl, &dr, None).unwrap()).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
+        let [l, _, dl, dr] = both_views(&model, &sample, Device::Cpu).unwrap();
+        let (map, _) = fill_occlusions_arbitrated(&dl, &dr, None, None, Some(&l)).unwrap();
+        let want = evaluate_map(&to_vec(&map).unwrap(), sample.disparity.as_ref().unwrap(), None, &EvalOptions::default()).unwrap();
         let got = filled.metrics.unwrap();
         assert_eq!((got.epe(), got.bad2()), (want.epe(), want.bad2()));
         assert!(filled.label_free.is_some() && plain.network_metrics.is_none());
