@@ -18,7 +18,9 @@ use smf_stereo::{Aids, GuidanceConfig, Hints, Tensor};
 pub struct ClassicalArgs {
     /// Replace the pixels that fail the network's own left-right check (1 px; one more pass, on
     /// the flipped pair) by the background beside them along the row (the KITTI devkit's
-    /// interpolation): occluded pixels, which no match can reach, take the background's disparity.
+    /// interpolation): occluded pixels, which no match can reach, take the background's disparity;
+    /// then a 15 × 15 median weighted by the left image's colours (Ma et al. 2013), which keeps the
+    /// depth edges where the image has its colour edges.
     #[arg(long)]
     pub fill_occlusions: bool,
     /// With --fill-occlusions: the failed pixels first take the value of the map beside each left
@@ -29,7 +31,7 @@ pub struct ClassicalArgs {
     /// With --fill-occlusions --fill-with: where the network passes its check but the map differs
     /// from it by more than 1 px, the census matching cost on the pair decides (7 × 7 census, 5 × 5
     /// mean): the pixel takes the map's value when that costs 8 less than the network's
-    /// ([`smf_core::census::arbitrate`]); then the fill and the median as without.
+    /// ([`smf_core::census::arbitrate`]); then the fill and the weighted median as without.
     #[arg(long, requires_all = ["fill_occlusions", "fill_with"])]
     pub arbitrate: bool,
     /// Guide the network with the disparity map next to each left image named `<stem><SUFFIX>`

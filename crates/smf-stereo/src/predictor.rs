@@ -142,7 +142,11 @@ pub const MEDIAN_SIZE: i64 = 7;
 
 /// The last step of [`fill_occlusions_arbitrated`] given the left image: the colour-weighted
 /// median ([`smf_core::weighted_median`]) in place of the plain [`MEDIAN_SIZE`]² one, chosen on the
-/// held-out synthetic scenes (docs/accuracy.md, "How each aid was chosen").
+/// held-out synthetic scenes (docs/accuracy.md, "How each aid was chosen"): bad-2 20.43 % with the
+/// plain median; radius 3 / 5 / 7 / 9 / 11 / 13 / 15 at σ_c = 20: 19.90 / 19.04 / 18.19 / 17.55 /
+/// 17.01 / 16.56 / 16.24 %; σ_c = 20 is the best scale at every radius tried (5, 10, 20, 40). The
+/// scenes favour ever larger windows; 7 is the largest whose cost stays near the plain median's
+/// (Motorcycle, 741 × 500, 2 cores: see the accuracy notes) and well below one network pass.
 pub const WEIGHTED_MEDIAN: WeightedMedian = WeightedMedian { radius: 7, sigma_colour: 20.0 };
 
 /// MC-CNN's post-processing of the left-view disparity `dl` given the right view's `dr`

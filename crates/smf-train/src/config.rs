@@ -80,16 +80,34 @@ pub struct StageConfig {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReplayConfig {
+    /// Replay (`enabled = false` turns off a replay a base config has).
+    #[serde(default = "yes")]
+    pub enabled: bool,
     /// Labelled data (its ground truth is the supervision).
     pub data: DataSpec,
     /// Weight of the supervised term in the step's objective.
     #[serde(default = "unit")]
     pub weight: f64,
-    /// Samples per step.
+    /// Samples per replay step.
     #[serde(default = "one_sample")]
     pub batch_size: usize,
+    /// Replay at every this many steps (the steps `0, every, 2·every, …` of the stage).
+    #[serde(default = "one_step")]
+    pub every: u64,
     /// Random crop `[height, width]` (multiples of 32).
     pub crop: [usize; 2],
+}
+
+impl ReplayConfig {
+    /// Whether the step after `step` completed steps replays.
+    pub fn at(&self, step: u64) -> bool {
+        step % self.every.max(1) == 0
+    }
+
+    /// Replay batches the first `step` steps consumed (where the stream resumes).
+    pub fn batches_before(&self, step: u64) -> u64 {
+        step.div_ceil(self.every.max(1))
+    }
 }
 
 /// The arithmetic of a stage's forward passes (`[<stage>] precision`).
@@ -167,8 +185,8 @@ impl ReplayConfig {
         if !(self.weight.is_finite() && self.weight > 0.0) {
             return Err(format!("{stage}.replay.weight = {}: must be finite and positive (leave [{stage}.replay] out for none)", self.weight));
         }
-        if self.batch_size == 0 {
-            return Err(format!("{stage}.replay.batch_size must be at least 1"));
+        if self.batch_size == 0 || self.every == 0 {
+            return Err(format!("{stage}.replay.batch_size and every must be at least 1"));
         }
         if self.crop.iter().any(|c| *c == 0 || c % 32 != 0) {
             return Err(format!("{stage}.replay.crop must be multiples of 32, got {:?}", self.crop));
@@ -226,6 +244,10 @@ fn unit() -> f64 {
 }
 
 fn one_sample() -> usize {
+    1
+}
+
+fn one_step() -> u64 {
     1
 }
 
@@ -448,7 +470,7 @@ impl TrainConfig {
         let stages = [("pretrain", &self.pretrain), ("finetune", &self.finetune)];
         let data = stages.into_iter().filter_map(|(n, s)| s.as_ref().filter(|s| s.enabled).map(|s| (n, &s.data)));
         let eval = self.eval.as_ref().filter(|e| e.enabled).map(|e| ("eval", &e.data));
-        let replay = self.finetune.as_ref().filter(|s| s.enabled).and_then(|s| s.replay.as_ref()).map(|r| ("finetune.replay", &r.data));
+        let replay = self.finetune.as_ref().filter(|s| s.enabled).and_then(|s| s.replay.as_ref()).filter(|r| r.enabled).map(|r| ("finetune.replay", &r.data));
         for (section, spec) in data.chain(eval).chain(replay) {
             wanted.extend(spec.paths().into_iter().map(|(key, path)| (format!("{section}.data.{key}"), path, true)));
         }
@@ -475,11 +497,11 @@ impl TrainConfig {
             if s.batch_size == 0 || s.steps == 0 {
                 return Err(format!("{name}: steps and batch_size must be at least 1"));
             }
-            if let Some(r) = &s.replay {
+            if let Some(r) = s.replay.as_ref().filter(|r| r.enabled) {
                 r.validate(name)?;
             }
         }
-        if self.pretrain.as_ref().is_some_and(|s| s.replay.is_some()) {
+        if self.pretrain.as_ref().is_some_and(|s| s.replay.as_ref().is_some_and(|r| r.enabled)) {
             return Err("pretrain.replay: replay is for fine-tuning ([finetune.replay]); pre-training is supervised already".into());
         }
         if self.threads > MAX_THREADS {
@@ -682,12 +704,12 @@ mod tests {
         let cadences = |f: &StageConfig| (f.every().eval, f.every().checkpoint, f.occlusion_ramp(), f.schedule.milestone_steps(f.steps)[0].0);
         let d = TrainConfig::load(None).unwrap();
         let f = d.finetune.as_ref().unwrap();
-        assert_eq!((f.steps, cadences(f), f.every().log), (64, (32, 32, 40, 48), 2));
+        assert_eq!((f.steps, cadences(f), f.every().log), (64, (0, 32, 40, 48), 2));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("long.toml");
         std::fs::write(&p, "extends = \"default\"\n[finetune]\nsteps = 2000\n").unwrap();
         let long = TrainConfig::load(Some(&p)).unwrap();
-        assert_eq!(cadences(long.finetune.as_ref().unwrap()), (1000, 1000, 1250, 1500));
+        assert_eq!(cadences(long.finetune.as_ref().unwrap()), (0, 1000, 1250, 1500));
         std::fs::write(&p, "extends = \"default\"\n[finetune]\neval_every = 2.5\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("finetune.eval_every = 2.5") && err.contains("long.toml"), "{err}");
@@ -719,6 +741,11 @@ mod tests {
             let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
             assert!(err.contains(want), "{text}: {err}");
         }
+        // the main job replays; a file that extends it turns that off with one key
+        assert!(TrainConfig::load(None).unwrap().finetune.and_then(|f| f.replay).is_some_and(|r| r.enabled));
+        std::fs::write(&p, "extends = \"default\"\n[finetune.replay]\nenabled = false\nweight = 0.0\n").unwrap();
+        let off = TrainConfig::load(Some(&p)).unwrap();
+        assert!(off.finetune.and_then(|f| f.replay).is_some_and(|r| !r.enabled));
     }
 
     #[test]

@@ -299,17 +299,19 @@ impl Trainer {
         Ok(loader.with_occlusion_schedule(move |step| aug.occlusion_ratio(stage.occlusion_progress(step))))
     }
 
-    /// Fine-tuning's replay batches ([`crate::config::ReplayConfig`]) from the one `step` steps in:
-    /// one batch a step, so a resumed run replays exactly what an uninterrupted one would.
+    /// Fine-tuning's replay batches ([`crate::config::ReplayConfig`]) from where `step` steps
+    /// leave them (one batch every `every` steps), so a resumed run replays exactly what an
+    /// uninterrupted one would.
     fn replay(&self, stage: Stage, cfg: &StageConfig, step: u64) -> Result<Option<Replay>> {
-        let Some(r) = cfg.replay.as_ref().filter(|_| stage == Stage::Finetune) else { return Ok(None) };
+        let Some(r) = cfg.replay.as_ref().filter(|r| r.enabled && stage == Stage::Finetune) else { return Ok(None) };
         let loader = Loader::new(r.data.open()?, self.loader_config(r.batch_size, r.crop, 7, 1), None)?;
         let per_epoch = loader.batches_per_epoch() as u64;
         if per_epoch == 0 {
             return Err(Error::invalid("finetune.replay.data", format!("fewer samples than replay.batch_size = {}", r.batch_size)));
         }
-        let stream = loader.stream(Position { epoch: step / per_epoch, batch: (step % per_epoch) as usize });
-        Ok(Some(Replay { weight: r.weight, _loader: loader, stream }))
+        let done = r.batches_before(step);
+        let stream = loader.stream(Position { epoch: done / per_epoch, batch: (done % per_epoch) as usize });
+        Ok(Some(Replay { weight: r.weight, rule: r.clone(), _loader: loader, stream }))
     }
 
     fn queue(&self) -> Result<KeyQueue> {
@@ -391,7 +393,7 @@ impl Trainer {
         let t_wait = std::time::Instant::now();
         let batch = run.stream.next().ok_or_else(|| Error::invalid("loader", "ended"))??;
         let pos = run.loader.position_after(&batch);
-        let replay = match run.replay.as_mut() {
+        let replay = match run.replay.as_mut().filter(|r| r.rule.at(run.state.step)) {
             Some(r) => Some((r.weight, r.stream.next().ok_or_else(|| Error::invalid("replay loader", "ended"))??)),
             None => None,
         };
@@ -672,6 +674,7 @@ struct StepInputs<'a> {
 /// Fine-tuning's replay stream ([`Trainer::replay`]).
 struct Replay {
     weight: f64,
+    rule: crate::config::ReplayConfig,
     _loader: Loader,
     stream: Stream,
 }

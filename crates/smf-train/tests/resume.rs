@@ -71,17 +71,19 @@ fn resuming_reproduces_the_uninterrupted_losses() {
     resume_is_exact(config, CpuInfo::current());
 }
 
-/// Fine-tuning with a replay of labelled synthetic scenes (`[finetune.replay]`): the supervised
-/// term is logged as `replay` at every fine-tuning step, is part of the total, and comes back
-/// exactly on resume (the replay stream restarts at the resumed step's batch).
+/// Fine-tuning with a replay of labelled synthetic scenes (`[finetune.replay]`, here every other
+/// step): the supervised term is logged as `replay` at the replaying steps, is part of the total,
+/// and comes back exactly on resume (the replay stream restarts at the resumed step's batch: the
+/// split run resumes at fine-tuning step 3, after two replay batches).
 #[test]
 fn fine_tuning_with_replay_resumes_exactly() {
     let _one = serial();
-    let replay = "[finetune.replay]\nweight = 0.5\ncrop = [64, 128]\n[finetune.replay.data]\nkind = \"synthetic\"\nwidth = 160\nheight = 96\nmax_disparity = 30.0\nseed = 9\nlength = 8\n[eval]";
-    let make = |dir: &std::path::Path, out: &str| config_with(dir, out, |t| t.replacen("[eval]", replay, 1));
+    let replay = "[finetune.replay]\nweight = 0.5\nevery = 2\ncrop = [64, 128]\n[finetune.replay.data]\nkind = \"synthetic\"\nwidth = 160\nheight = 96\nmax_disparity = 30.0\nseed = 9\nlength = 8\n";
+    let make = |dir: &std::path::Path, out: &str| config_with(dir, out, |t| t.replacen("[finetune.replay]\nenabled = false\n", replay, 1));
     let full = resume_is_exact(make, CpuInfo::current());
     let fine = losses(&full, Stage::Finetune);
-    assert!(fine.iter().all(|r| r["replay"].is_finite() && r["replay"] > 0.0), "{fine:?}");
+    let replayed: Vec<bool> = fine.iter().map(|r| r.get("replay").is_some_and(|v| v.is_finite() && *v > 0.0)).collect();
+    assert_eq!(replayed, [true, false, true, false], "{fine:?}");
     let dir = tempfile::tempdir().unwrap();
     let plain = losses(&run(config(dir.path(), "plain"), false, None, CpuInfo::current()), Stage::Finetune);
     assert!(plain.iter().all(|r| !r.contains_key("replay")));

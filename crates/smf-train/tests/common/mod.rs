@@ -41,6 +41,8 @@ teacher = {{ enabled = false }}
 [finetune.data]
 kind = "middlebury"
 root = "{root}"
+[finetune.replay]
+enabled = false
 [eval]
 enabled = false
 name = "motorcycle"
