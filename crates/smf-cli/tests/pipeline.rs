@@ -66,7 +66,7 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     assert!(ck.is_file(), "{err}");
     // the main job prints the network's own map and its output, the occlusion-filled map; `smf
     // eval` reproduces both
-    for (output, flags) in [("network", &[][..]), ("occlusion_filled", &["--fill-occlusions", "--fill-with", ".sgbm.pfm"][..])] {
+    for (output, flags) in [("network", &[][..]), ("occlusion_filled", &["--fill-occlusions", "--fill-with", ".sgbm.pfm", "--arbitrate"][..])] {
         let (epe, bad2) = trainer_eval(&text, output);
         let (table, _) = ok(&[&["eval", "--dataset", "middlebury", "--root", s(&scene), "--checkpoint", s(&ck), "--device", "cpu"][..], flags].concat());
         let all: Vec<f64> = table.lines().find(|l| l.starts_with("all")).unwrap().split_whitespace().skip(1).take(6).map(|v| v.parse().unwrap()).collect();
