@@ -311,7 +311,7 @@ impl Trainer {
         }
         let done = r.batches_before(step);
         let stream = loader.stream(Position { epoch: done / per_epoch, batch: (done % per_epoch) as usize });
-        Ok(Some(Replay { weight: r.weight, rule: r.clone(), _loader: loader, stream }))
+        Ok(Some(Replay { rule: r.clone(), _loader: loader, stream }))
     }
 
     fn queue(&self) -> Result<KeyQueue> {
@@ -394,7 +394,7 @@ impl Trainer {
         let batch = run.stream.next().ok_or_else(|| Error::invalid("loader", "ended"))??;
         let pos = run.loader.position_after(&batch);
         let replay = match run.replay.as_mut().filter(|r| r.rule.at(run.state.step)) {
-            Some(r) => Some((r.weight, r.stream.next().ok_or_else(|| Error::invalid("replay loader", "ended"))??)),
+            Some(r) => Some((r.rule.weight, r.stream.next().ok_or_else(|| Error::invalid("replay loader", "ended"))??)),
             None => None,
         };
         let t_step = std::time::Instant::now();
@@ -673,7 +673,6 @@ struct StepInputs<'a> {
 
 /// Fine-tuning's replay stream ([`Trainer::replay`]).
 struct Replay {
-    weight: f64,
     rule: crate::config::ReplayConfig,
     _loader: Loader,
     stream: Stream,
