@@ -61,6 +61,14 @@ fn train_then_eval_convert_and_infer_with_the_real_training_checkpoint() {
     let dense = smf_data::metrics::filled(&sgbm_map).unwrap();
     let expect = smf_data::metrics::evaluate_map(&dense.data, &gt, None, &Default::default()).unwrap();
     assert!((expect.bad2() - filled_bad2).abs() < 0.006 && expect.missing == 0, "{} vs printed {filled_bad2}", expect.bad2());
+    // and then the output's own last filter, the colour-weighted median: the fair classical line
+    let post_line = text.lines().find(|l| l.starts_with("reference motorcycle method=opencv_sgbm_postprocessed ")).expect("no postprocessed reference line");
+    let post_bad2: f64 = post_line.split_whitespace().find_map(|w| w.strip_prefix("bad2=")).unwrap().parse().unwrap();
+    let guide = smf_data::formats::read_image(scene.join("im0.png")).unwrap().rgb_tensor("im0").unwrap().unsqueeze(0);
+    let post = smf_core::weighted_median::weighted_median(&dense.tensor().unwrap(), &guide, &smf_stereo::predictor::WEIGHTED_MEDIAN).unwrap();
+    let post = Vec::<f32>::try_from(post.flatten(0, -1)).unwrap();
+    let expect = smf_data::metrics::evaluate_map(&post, &gt, None, &Default::default()).unwrap();
+    assert!((expect.bad2() - post_bad2).abs() < 0.006, "{} vs printed {post_bad2}", expect.bad2());
     assert!(text.lines().any(|l| l.starts_with("eval motorcycle stage=pretrain ")), "the shipped weights are scored first: {text}");
     let ck = run.join("checkpoints/finetune-step00000001.safetensors");
     assert!(ck.is_file(), "{err}");

@@ -70,6 +70,10 @@ pub struct StageConfig {
     /// (`[finetune.replay]`; not the paper's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replay: Option<ReplayConfig>,
+    /// Fine-tuning: the aided output of the network itself as the teacher, remade at each round
+    /// (`[finetune.self_training]`; not the paper's; needs `teacher`, whose map the aids fill from).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub self_training: Option<crate::self_training::SelfTrainingConfig>,
 }
 
 /// Experience replay during fine-tuning (`[finetune.replay]`; not in the paper): each step adds
@@ -154,6 +158,11 @@ impl BatchNormMode {
 }
 
 impl StageConfig {
+    /// The enabled `[<stage>.self_training]`.
+    pub fn self_training(&self) -> Option<&crate::self_training::SelfTrainingConfig> {
+        self.self_training.as_ref().filter(|s| s.enabled)
+    }
+
     /// The α ramp length in steps. The paper grows α "from 0 to 0.15" by curriculum without a
     /// length (§3.4); unset, we end the ramp where the first learning-rate phase ends (the first
     /// milestone: 40 of the 200 fine-tuning epochs, §4.1), or with the stage when there is none.
@@ -499,6 +508,12 @@ impl TrainConfig {
             }
             if let Some(r) = s.replay.as_ref().filter(|r| r.enabled) {
                 r.validate(name)?;
+            }
+            if let Some(st) = s.self_training() {
+                st.validate(name, s.steps)?;
+                if name == "pretrain" || !s.teacher.as_ref().is_some_and(|t| t.enabled) {
+                    return Err(format!("{name}.self_training needs fine-tuning with a teacher ([finetune] teacher = {{ suffix = ... }}), whose map its aids fill from; or turn it off: [{name}.self_training] enabled = false"));
+                }
             }
         }
         if self.pretrain.as_ref().is_some_and(|s| s.replay.as_ref().is_some_and(|r| r.enabled)) {

@@ -47,6 +47,10 @@ pub enum Holes {
     /// Its holes filled by the KITTI devkit's background interpolation
     /// ([`smf_data::metrics::filled`]): the map a user who needs every pixel would use.
     Filled,
+    /// Filled, then the main job's last filter, the colour-weighted median guided by the left
+    /// image ([`smf_stereo::predictor::WEIGHTED_MEDIAN`]): the classical pipeline with every
+    /// step the output takes after the network, for a fair comparison.
+    Postprocessed,
 }
 
 /// Left-view disparity of one sample at full size, row-major.
@@ -58,7 +62,7 @@ pub fn predict_sample(model: &SmFormer, sample: &StereoSample, device: Device) -
 
 /// The images `[1, 3, H, W]` and left- and right-view disparities `[1, H, W]` of one sample (the
 /// right view by the flip trick, in eval mode like the left).
-fn both_views(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<[Tensor; 4]> {
+pub fn both_views(model: &SmFormer, sample: &StereoSample, device: Device) -> Result<[Tensor; 4]> {
     let (l, r) = (image_tensor(&sample.left, device)?, image_tensor(&sample.right, device)?);
     let d_left = infer(model, &l, &r)?;
     let d_right = right_view(|a, b| infer(model, a, b), &l, &r)?;
@@ -102,9 +106,18 @@ fn sample_maps(model: &SmFormer, data: &dyn Dataset, i: usize, sample: &StereoSa
         return Ok((to_vec(&d_left)?, None, free, None));
     }
     let fallback = run.fill_with.map(|suffix| reference_map(data, i, sample, suffix, Holes::Kept)?.tensor()).transpose()?;
-    let arbiter = run.arbitrate.then(|| Arbiter { left: &l, right: &r, rule: smf_core::census::Arbitration::default() });
-    let (filled, share) = fill_occlusions_arbitrated(&d_left, &d_right, fallback.as_ref(), arbiter.as_ref(), Some(&l))?;
-    Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free, arbiter.map(|_| share)))
+    let (filled, share) = with_aids([&l, &r, &d_left, &d_right], fallback.as_ref(), run.arbitrate)?;
+    Ok((to_vec(&filled)?, Some(to_vec(&d_left)?), free, run.arbitrate.then_some(share)))
+}
+
+/// The main job's output from a pair's images and its network's two views (`[l, r, d_left,
+/// d_right]`, as [`both_views`] returns them): the occlusion fill from `fallback`, with the
+/// census arbitration when `arbitrate`, ending in the colour-weighted median guided by the left
+/// image ([`fill_occlusions_arbitrated`]). Returns the map `[1, H, W]` and the arbitrated share.
+pub fn with_aids(views: [&Tensor; 4], fallback: Option<&Tensor>, arbitrate: bool) -> Result<(Tensor, f64)> {
+    let [l, r, d_left, d_right] = views;
+    let arbiter = arbitrate.then(|| Arbiter { left: l, right: r, rule: smf_core::census::Arbitration::default() });
+    Ok(fill_occlusions_arbitrated(d_left, d_right, fallback, arbiter.as_ref(), Some(l))?)
 }
 
 /// Score `model` on up to `run.max_images` samples of `data` at full size, against their ground
@@ -158,6 +171,12 @@ fn reference_map(data: &dyn Dataset, i: usize, sample: &StereoSample, suffix: &s
     match holes {
         Holes::Kept => Ok(map),
         Holes::Filled => smf_data::metrics::filled(&map),
+        Holes::Postprocessed => {
+            let filled = smf_data::metrics::filled(&map)?.tensor()?;
+            let guide = image_tensor(&sample.left, Device::Cpu)?;
+            let smoothed = smf_core::weighted_median::weighted_median(&filled, &guide, &smf_stereo::predictor::WEIGHTED_MEDIAN)?;
+            Ok(smf_data::DisparityMap::from_values(map.width, map.height, to_vec(&smoothed)?))
+        }
     }
 }
 

@@ -14,6 +14,7 @@ pub mod optim;
 pub mod plot;
 pub mod run_lock;
 pub mod schedule;
+pub mod self_training;
 pub mod steps;
 pub mod trainer;
 pub mod viz;

@@ -6,6 +6,7 @@ use crate::checkpoint::{load, CheckpointDir, RunState};
 use crate::config::{StageConfig, TrainConfig};
 use crate::config_changes::resume_changes;
 use crate::run_lock::RunLock;
+use crate::self_training::{labels_dir, make_labels, LabelDataset};
 use crate::eval::{evaluate, EvalRun, Holes};
 use crate::log::{read_jsonl, MetricsLog};
 use crate::network::TrainNet;
@@ -248,7 +249,8 @@ impl Trainer {
     /// `reference <name> method=<m> epe= bad2= d1= density=`: the classical baseline on the
     /// evaluation set, scored by the same metric code as the network (holes count as errors); then
     /// the same for `method=<m>_filled`, its map with the holes filled by the KITTI devkit's
-    /// background interpolation (the dense baseline a user would compare with).
+    /// background interpolation (the dense baseline a user would compare with), and with the
+    /// occlusion fill for `method=<m>_postprocessed`, filled and then the output's own last filter.
     fn print_reference(&mut self) -> Result<()> {
         let Some(ev) = self.cfg.eval.clone().filter(|e| e.enabled) else { return Ok(()) };
         let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) else { return Ok(()) };
@@ -259,7 +261,12 @@ impl Trainer {
             self.log.retain(|rec| rec.get("reference").is_none())?; // one reference record per run folder
         }
         let data = ev.data.open()?;
-        for (holes, method) in [(Holes::Kept, r.method.clone()), (Holes::Filled, format!("{}_filled", r.method))] {
+        let mut lines = vec![(Holes::Kept, r.method.clone()), (Holes::Filled, format!("{}_filled", r.method))];
+        if ev.fill_occlusions {
+            // the output ends in the weighted median: so does the baseline it is compared with
+            lines.push((Holes::Postprocessed, format!("{}_postprocessed", r.method)));
+        }
+        for (holes, method) in lines {
             let m = crate::eval::evaluate_reference(data.as_ref(), &r.suffix, ev.max_images, holes)?;
             println!("reference {} method={method} epe={:.3} bad2={:.2} d1={:.2} density={:.2}", ev.name, m.epe(), m.bad2(), m.d1(), 100.0 * m.density());
             let rec = serde_json::json!({"reference": method, "eval": ev.name, "epe": m.epe(), "bad2": m.bad2(), "d1": m.d1(), "density": 100.0 * m.density()});
@@ -287,9 +294,13 @@ impl Trainer {
         }
     }
 
-    fn loader(&self, stage: Stage, cfg: &StageConfig) -> Result<Loader> {
+    /// The stage's loader for the steps after `step`: its data with the labels of the round in
+    /// effect when self-training, else the teacher's maps when it has a teacher.
+    fn loader(&self, stage: Stage, cfg: &StageConfig, step: u64) -> Result<Loader> {
         let mut data = cfg.data.open()?;
-        if let Some(t) = cfg.teacher.as_ref().filter(|t| t.enabled) {
+        if let Some(round) = cfg.self_training().and_then(|st| st.round_at(cfg.steps, step)) {
+            data = Arc::new(LabelDataset::new(data, labels_dir(&self.cfg.out_dir, round))?);
+        } else if let Some(t) = cfg.teacher.as_ref().filter(|t| t.enabled) {
             data = std::sync::Arc::new(smf_data::teacher::TeacherDataset::new(data, t.clone())?);
         }
         let lc = self.loader_config(cfg.batch_size, cfg.crop, stage as u64, cfg.workers);
@@ -297,6 +308,30 @@ impl Trainer {
         let loader = Loader::new(data, lc, augment)?;
         let (aug, stage) = (self.cfg.augment.clone(), cfg.clone());
         Ok(loader.with_occlusion_schedule(move |step| aug.occlusion_ratio(stage.occlusion_progress(step))))
+    }
+
+    /// A self-training round ([`crate::self_training`]) when one falls before the step after
+    /// `step` completed steps: the main rank labels every pair with the network as it is now
+    /// (also when a resumed run starts at the round: the network is the same), logs the round.
+    fn self_train(&mut self, stage: Stage, cfg: &StageConfig, step: u64) -> Result<()> {
+        let (Some(st), Some(teacher)) = (cfg.self_training(), cfg.teacher.as_ref()) else { return Ok(()) };
+        if stage != Stage::Finetune || !st.is_round(cfg.steps, step) {
+            return Ok(());
+        }
+        if self.is_main() {
+            let timer = std::time::Instant::now();
+            let data = cfg.data.open()?;
+            let round = make_labels(&self.net.model, data.as_ref(), teacher, st, &labels_dir(&self.cfg.out_dir, step), self.device)?;
+            let seconds = timer.elapsed().as_secs_f64();
+            if !self.opts.quiet {
+                eprintln!("self-training: labels of {} pair(s) made before step {step} ({:.1} % of the pixels, {:.1} % arbitrated) in {seconds:.1} s", round.pairs, round.density, round.arbitrated);
+            }
+            let same = |r: &serde_json::Value| r.get("self_training").is_some() && r.get("step").and_then(serde_json::Value::as_u64) == Some(step);
+            self.log.retain(|r| !same(r))?; // a resumed run remakes its round
+            let rec = serde_json::json!({"stage": stage.name(), "step": step, "self_training": {"pairs": round.pairs, "density": round.density, "arbitrated": round.arbitrated, "seconds": seconds}});
+            self.log.write(&rec)?;
+        }
+        self.barrier()
     }
 
     /// Fine-tuning's replay batches ([`crate::config::ReplayConfig`]) from where `step` steps
@@ -354,6 +389,12 @@ impl Trainer {
         while run.state.step < cfg.steps && !self.should_stop(run.ran)? {
             self.train_step(stage, cfg, &mut run)?;
             self.periodic(stage, cfg, &mut run)?;
+            if run.state.step < cfg.steps && cfg.self_training().is_some_and(|st| st.is_round(cfg.steps, run.state.step)) {
+                run.bar.suspend(|| self.self_train(stage, cfg, run.state.step))?;
+                // the same position, now served with the new round's labels
+                run.loader = self.loader(stage, cfg, run.state.step)?;
+                run.stream = run.loader.stream(Position { epoch: run.state.epoch, batch: run.state.batch_in_epoch as usize });
+            }
         }
         self.finish_stage(stage, cfg, run)
     }
@@ -369,7 +410,8 @@ impl Trainer {
             self.net.ema.copy_from_online()?;
         }
         let state = restored.unwrap_or_else(|| self.fresh_state(stage));
-        let loader = self.loader(stage, cfg)?;
+        self.self_train(stage, cfg, state.step)?;
+        let loader = self.loader(stage, cfg, state.step)?;
         let stream = loader.stream(Position { epoch: state.epoch, batch: state.batch_in_epoch as usize });
         let replay = self.replay(stage, cfg, state.step)?;
         Ok(StageRun {

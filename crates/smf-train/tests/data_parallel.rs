@@ -14,7 +14,7 @@ fn config(out: &std::path::Path) -> TrainConfig {
         "extends = \"default\"\nmodel = \"tiny\"\ninit = \"\"\ndevice = \"cpu\"\nseed = 3\nthreads = 1\nout_dir = \"{}\"\n\
          [pretrain]\nenabled = true\nsteps = 3\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\nschedule = {{ lr = 1e-3 }}\n[pretrain.data]\n{synthetic}\
          [finetune]\nsteps = 2\nbatch_size = 1\ncrop = [64, 128]\nworkers = 0\nschedule = {{ lr = 1e-4 }}\nteacher = {{ enabled = false }}\n[finetune.data]\n{synthetic}\
-         [eval]\nenabled = false\nname = \"none\"\n[eval.data]\n{synthetic}\n[dist]\ntimeout_s = 120\n",
+         [finetune.self_training]\nenabled = false\n[eval]\nenabled = false\nname = \"none\"\n[eval.data]\n{synthetic}\n[dist]\ntimeout_s = 120\n",
         out.display()
     );
     let path = out.with_extension("toml");

@@ -56,7 +56,7 @@ fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &C
                 assert_eq!(Some(x), b.get(key), "step {i}: {key} differs after resume");
             }
         }
-        for term in ["photo", "smooth", "contrastive", "disparity_difference", "supervised", "replay"] {
+        for term in ["photo", "smooth", "contrastive", "disparity_difference", "supervised", "replay", "teacher"] {
             assert_eq!(a.get(term), b.get(term), "step {i}: {term}");
         }
     }
@@ -90,6 +90,41 @@ fn fine_tuning_with_replay_resumes_exactly() {
     // the same first fine-tuning batch and weights: the total differs by 0.5 × the replay term
     let (a, b) = (&fine[0], &plain[0]);
     assert!((a["total"] - b["total"] - 0.5 * a["replay"]).abs() < 1e-4 * a["total"].abs().max(1.0), "{a:?} vs {b:?}");
+}
+
+/// Self-training (`[finetune.self_training]`, rounds before fine-tuning steps 0 and 2): the
+/// labels of each round are made once and read back by a resumed run (the split run resumes at
+/// fine-tuning step 3), so the teacher term comes back exactly; the run folder keeps each round.
+#[test]
+fn self_training_resumes_exactly() {
+    let _one = serial();
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = tmp.path().join("scene");
+    std::fs::create_dir_all(&scene).unwrap();
+    let root = smf_core::workspace_root().join("data/motorcycle");
+    for f in ["im0.png", "im1.png", "calib.txt", "disp0GT.pfm"] {
+        std::fs::copy(root.join(f), scene.join(f)).unwrap();
+    }
+    // a teacher map with a value on the left half of each row, holes elsewhere
+    let teacher: Vec<f32> = (0..741 * 500).map(|i| if i % 741 < 370 { 30.0 } else { f32::INFINITY }).collect();
+    smf_data::formats::write_disparity(scene.join("im0.sgbm.pfm"), &smf_data::DisparityMap::from_values(741, 500, teacher)).unwrap();
+    // the runs go into `tmp` (where their folders are looked at after), not resume_is_exact's own folder
+    let in_tmp = |line: &str| match line.strip_prefix("out_dir = \"") {
+        Some(p) => format!("out_dir = \"{}\"", tmp.path().join(std::path::Path::new(p.trim_end_matches('"')).file_name().unwrap()).display()),
+        None => line.to_string(),
+    };
+    let edit = |t: String| {
+        t.lines().map(in_tmp).collect::<Vec<_>>().join("\n").replace("teacher = { enabled = false }", "teacher = { suffix = \".sgbm.pfm\" }")
+            .replace("[finetune.self_training]\nenabled = false\n", "[finetune.self_training]\nenabled = true\nrounds = [0, 2]\n")
+            .replace(root.to_str().unwrap(), scene.to_str().unwrap())
+    };
+    let full = resume_is_exact(|dir, out| config_with(dir, out, &edit), CpuInfo::current());
+    let fine = losses(&full, Stage::Finetune);
+    assert!(fine.iter().all(|r| r.get("teacher").is_some_and(|v| v.is_finite() && *v > 0.0)), "{fine:?}");
+    for run in ["full", "split"] {
+        let rounds: Vec<_> = std::fs::read_dir(tmp.path().join(run).join("self_training")).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(rounds.len(), 2, "{run}: {rounds:?}");
+    }
 }
 
 /// Both stages in bf16: this machine's CPU is refused unless it has native bf16 (naming the

@@ -43,6 +43,8 @@ kind = "middlebury"
 root = "{root}"
 [finetune.replay]
 enabled = false
+[finetune.self_training]
+enabled = false
 [eval]
 enabled = false
 name = "motorcycle"
