@@ -25,6 +25,10 @@ pub struct StereoConfig {
     /// Which submodules train, and their optimizer groups.
     #[serde(default)]
     pub params: ParamsConfig,
+    /// Edge-aware refinement of the final map (not the paper's; [`crate::refine`]), trained with
+    /// the head's group.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<crate::refine::RefineConfig>,
 }
 
 /// Which foundation model feeds the MLA fusion (resolved by smf-vfm's `VfmConfig::preset`).
@@ -183,12 +187,13 @@ impl Default for ParamsConfig {
 }
 
 /// The preset names with a file in `configs/`.
-pub const PRESETS: [&str; 7] = ["tiny", "dinov2_vit_s", "sam_vit_b", "sam_vit_l", "dinov2_vit_l", "dam_v2_vit_l", "cfnet"];
+pub const PRESETS: [&str; 8] = ["tiny", "dinov2_vit_s", "dinov2_vit_s_refine", "sam_vit_b", "sam_vit_l", "dinov2_vit_l", "dam_v2_vit_l", "cfnet"];
 
 fn preset_text(name: &str) -> Option<&'static str> {
     Some(match name {
         "tiny" => include_str!("../../../configs/tiny.toml"),
         "dinov2_vit_s" => include_str!("../../../configs/dinov2_vit_s.toml"),
+        "dinov2_vit_s_refine" => include_str!("../../../configs/dinov2_vit_s_refine.toml"),
         "sam_vit_b" => include_str!("../../../configs/sam_vit_b.toml"),
         "sam_vit_l" => include_str!("../../../configs/sam_vit_l.toml"),
         "dinov2_vit_l" => include_str!("../../../configs/dinov2_vit_l.toml"),
@@ -229,6 +234,9 @@ impl StereoConfig {
     /// Check every number the network relies on; errors name the key.
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, msg: String| Err(Error::invalid(key.to_string(), msg));
+        if let Some(r) = &self.refine {
+            r.validate()?;
+        }
         let c = &self.cost;
         if c.maxdisp < 32 || c.maxdisp % 32 != 0 {
             return bad("cost.maxdisp", format!("{} must be a positive multiple of 32", c.maxdisp));

@@ -41,6 +41,7 @@ pub mod model;
 pub mod output;
 pub mod predictor;
 pub mod reference;
+pub mod refine;
 pub mod regression;
 pub mod sampler;
 pub mod strips;

@@ -10,12 +10,16 @@ use crate::config::{ParamGroup, StereoConfig};
 use crate::features::{FeatureNet, FeaturePyramid};
 use crate::head::CostHead;
 use crate::output::StereoOutput;
+use crate::refine::Refinement;
 use smf_core::{Backbone, Error, Result};
 use tch::nn::{self, VarStore};
 use tch::{Kind, Tensor};
 
 /// Where [`SmFormer::build`] puts the backbone's variables.
 pub const BACKBONE_PREFIX: &str = "vfm";
+
+/// Where [`SmFormer::new`] puts the refinement's variables.
+pub const REFINE_PREFIX: &str = "refine";
 
 /// The token grid the MLA works on: 1/16 of the input (§3.2).
 pub const VFM_STRIDE: i64 = 16;
@@ -29,6 +33,8 @@ pub struct SmFormer {
     pub features: FeatureNet,
     /// Cost volumes, aggregation and regression.
     pub head: CostHead,
+    /// The edge-aware refinement of the final map, when the config has one.
+    pub refine: Option<Refinement>,
     cfg: StereoConfig,
 }
 
@@ -44,7 +50,8 @@ impl SmFormer {
         };
         let features = Self::feature_net(root, cfg, &vfm_channels)?;
         let head = CostHead::new(&root.set_group(cfg.params.head.group), &cfg.cost, cfg.features.concat_channels);
-        Ok(Self { backbone, features, head, cfg: cfg.clone() })
+        let refine = cfg.refine.as_ref().map(|r| Refinement::new(root.set_group(r.group.unwrap_or(cfg.params.head.group)) / REFINE_PREFIX, r, cfg.cost.maxdisp));
+        Ok(Self { backbone, features, head, refine, cfg: cfg.clone() })
     }
 
     /// Build everything in `vs` from the config: the backbone (smf-vfm preset, frozen unless
@@ -169,7 +176,21 @@ impl SmFormer {
         };
         let (fl, fr) = self.features(left, right, vl, vr, train)?;
         let s = left.size();
-        self.head.forward_guided(&fl, &fr, [s[2], s[3]], train, maps, hints)
+        let out = self.head.forward_guided(&fl, &fr, [s[2], s[3]], train, maps, hints)?;
+        Ok(self.refined(out, left))
+    }
+
+    /// `out` with its final map (and the last training map, the same one) through the
+    /// refinement, when there is one, given the normalised left image `left` (callers that run
+    /// the head themselves, like the trainer's branches, call it after [`CostHead::forward_maps`]).
+    pub fn refined(&self, mut out: StereoOutput, left: &Tensor) -> StereoOutput {
+        let Some(refine) = &self.refine else { return out };
+        let _s = smf_core::profile::span("refinement");
+        out.disparity = refine.forward(&out.disparity, left);
+        if let Some(last) = out.training.as_mut().and_then(|maps| maps.last_mut()) {
+            *last = out.disparity.shallow_clone();
+        }
+        out
     }
 
     /// The backbone's maps for both views, computed in one pass on `cat([left, right])` and split
@@ -191,6 +212,13 @@ impl SmFormer {
         cached && !self.cfg.params.backbone.trainable && name.starts_with(&format!("{BACKBONE_PREFIX}."))
     }
 
+    /// Whether the variable `name` may be absent from a checkpoint loaded into this network: the
+    /// cached backbone's ([`SmFormer::loaded_with_backbone`]), and the refinement's, which then
+    /// starts at the identity (a network trained without it, e.g. the shipped weights).
+    pub fn optional_in_checkpoint(&self, name: &str) -> bool {
+        self.loaded_with_backbone(name) || (self.refine.is_some() && name.starts_with(&format!("{REFINE_PREFIX}.")))
+    }
+
     /// Trainability and optimiser group of the variable `name`: the backbone's under its prefix,
     /// the feature extractor's under `feature_extraction.`, the cost head's for the rest.
     pub fn param_group(&self, name: &str) -> ParamGroup {
@@ -199,8 +227,11 @@ impl SmFormer {
             let pre = b.var_prefix().trim_end_matches('.');
             name.strip_prefix(pre).is_some_and(|rest| rest.starts_with('.'))
         });
+        let refine = self.cfg.refine.as_ref().filter(|_| name.starts_with(&format!("{REFINE_PREFIX}.")));
         if in_backbone {
             p.backbone
+        } else if let Some(r) = refine {
+            ParamGroup { trainable: p.head.trainable, group: r.group.unwrap_or(p.head.group) }
         } else if name.starts_with("feature_extraction.") {
             p.features
         } else {

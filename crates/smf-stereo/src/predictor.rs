@@ -391,7 +391,8 @@ impl Predictor {
     }
 
     /// Load a checkpoint strictly (every variable present, no stray keys, equal shapes) after `rules`;
-    /// a frozen backbone with its own cached weights may be absent from it.
+    /// a frozen backbone with its own cached weights, and the refinement, may be absent from it
+    /// ([`SmFormer::optional_in_checkpoint`]).
     pub fn load_checkpoint(&mut self, path: impl AsRef<Path>, rules: &RenameRules) -> Result<LoadReport> {
         let mut ck = Checkpoint::open(path)?;
         ck.apply(rules)?;
@@ -400,7 +401,7 @@ impl Predictor {
 
     /// [`Predictor::load_checkpoint`] of an opened, renamed checkpoint.
     pub fn load_opened(&self, ck: &Checkpoint) -> Result<LoadReport> {
-        ck.load_into_except(&self.vs, |k| self.model.loaded_with_backbone(k))
+        ck.load_into_except(&self.vs, |k| self.model.optional_in_checkpoint(k))
     }
 
     /// Left-view disparity `[B, H, W]` (pixels) for RGB images in 0..1, `[3, H, W]` or `[B, 3, H, W]`, any size.

@@ -511,6 +511,9 @@ impl TrainConfig {
             }
             if let Some(st) = s.self_training() {
                 st.validate(name, s.steps)?;
+                if self.losses.weights.teacher <= 0.0 {
+                    return Err(format!("{name}.self_training makes the teacher's labels, which [losses.weights] teacher = {} never uses: give the teacher a weight, or turn it off: [{name}.self_training] enabled = false", self.losses.weights.teacher));
+                }
                 if name == "pretrain" || !s.teacher.as_ref().is_some_and(|t| t.enabled) {
                     return Err(format!("{name}.self_training needs fine-tuning with a teacher ([finetune] teacher = {{ suffix = ... }}), whose map its aids fill from; or turn it off: [{name}.self_training] enabled = false"));
                 }
@@ -622,6 +625,8 @@ mod tests {
     fn the_main_job_config_is_the_real_weights_adaptation() {
         let d = TrainConfig::load(None).unwrap();
         assert_eq!(d.model, "dinov2_vit_s");
+        let st = d.finetune.as_ref().and_then(|f| f.self_training()).expect("self-training on the aided output");
+        assert_eq!((st.round_steps(64), st.arbitrate), (vec![0, 32], true));
         let init = d.init.as_deref().expect("the shipped weights");
         assert_eq!(init, smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors"));
         assert!(init.is_file(), "{init:?}");
@@ -761,6 +766,26 @@ mod tests {
         std::fs::write(&p, "extends = \"default\"\n[finetune.replay]\nenabled = false\nweight = 0.0\n").unwrap();
         let off = TrainConfig::load(Some(&p)).unwrap();
         assert!(off.finetune.and_then(|f| f.replay).is_some_and(|r| !r.enabled));
+    }
+
+    /// Self-training needs a teacher to fill from and a teacher weight to use its labels; a file
+    /// extending the main job turns it off with one key.
+    #[test]
+    fn self_training_is_refused_where_its_labels_would_go_unused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("st.toml");
+        for (text, want) in [
+            ("[finetune]\nteacher = { enabled = false }", "finetune.self_training needs fine-tuning with a teacher"),
+            ("[losses.weights]\nteacher = 0.0", "which [losses.weights] teacher = 0 never uses"),
+            ("[finetune.self_training]\nrounds = []", "finetune.self_training.rounds is empty"),
+            ("[finetune.self_training]\nrounds = [64]", "not before the stage's end (64 steps)"),
+        ] {
+            std::fs::write(&p, format!("extends = \"default\"\n{text}\n")).unwrap();
+            let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+            assert!(err.contains(want) && err.contains(&p.display().to_string()), "{text}: {err}");
+        }
+        std::fs::write(&p, "extends = \"default\"\n[finetune]\nteacher = { enabled = false }\n[finetune.self_training]\nenabled = false\n").unwrap();
+        assert!(TrainConfig::load(Some(&p)).unwrap().finetune.unwrap().self_training().is_none());
     }
 
     #[test]

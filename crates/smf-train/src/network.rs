@@ -77,7 +77,7 @@ impl TrainNet {
     /// `with_key = false` the key encoder is re-copied from the query network (starting a new stage
     /// from weights only).
     pub fn load_state(&self, origin: &Path, get: &impl Fn(&str) -> Option<Tensor>, with_key: bool) -> Result<()> {
-        copy_into(&self.vs, origin, "model", get, |n| self.model.loaded_with_backbone(n))?;
+        copy_into(&self.vs, origin, "model", get, |n| self.model.optional_in_checkpoint(n))?;
         if with_key {
             copy_into(&self.key_vs, origin, "key", get, |_| false)
         } else {

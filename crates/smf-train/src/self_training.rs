@@ -67,9 +67,10 @@ pub struct RoundReport {
 }
 
 impl SelfTrainingConfig {
-    /// The round steps of a stage of `steps` steps, ascending, without repeats.
+    /// The round steps of a stage of `steps` steps, ascending, without repeats; a fraction that
+    /// rounds to the stage's end (e.g. 0.5 of 1 step) has no step after it and is left out.
     pub fn round_steps(&self, steps: u64) -> Vec<u64> {
-        let mut r: Vec<u64> = self.rounds.iter().map(|c| c.of(steps)).collect();
+        let mut r: Vec<u64> = self.rounds.iter().map(|c| c.of(steps)).filter(|r| *r < steps).collect();
         r.sort_unstable();
         r.dedup();
         r
@@ -92,9 +93,15 @@ impl SelfTrainingConfig {
         }
         for c in &self.rounds {
             c.validate(&format!("{stage}.self_training.rounds"))?;
-            if c.of(steps) >= steps {
-                return Err(format!("{stage}.self_training.rounds: round at step {} is not before the stage's end ({steps} steps)", c.of(steps)));
+            if let Cadence::Steps(n) = *c {
+                if n < steps {
+                    continue;
+                }
+                return Err(format!("{stage}.self_training.rounds: round at step {n} is not before the stage's end ({steps} steps)"));
             }
+        }
+        if self.round_steps(steps).is_empty() {
+            return Err(format!("{stage}.self_training.rounds: no round falls before the stage's end ({steps} steps)"));
         }
         Ok(())
     }
@@ -223,7 +230,8 @@ mod tests {
         let err = |text: &str| rounds(text).validate("finetune", 64).unwrap_err();
         assert!(err("rounds = []").contains("finetune.self_training.rounds is empty"));
         assert!(err("rounds = [64]").contains("not before the stage's end"));
-        assert!(err("rounds = [1.0]").contains("round at step 64"));
+        assert!(err("rounds = [1.0]").contains("no round falls before the stage's end"));
+        assert_eq!(rounds("rounds = [0, 0.5]").round_steps(1), [0], "half of one step is its end");
         assert!(err("rounds = [1.5]").contains("in [0, 1]"));
         assert!(toml::from_str::<SelfTrainingConfig>("rounds = [0]\nconfidence = \"most\"").is_err());
         assert!(toml::from_str::<SelfTrainingConfig>("enabled = false").is_ok_and(|c| !c.enabled), "a base config's rounds can be turned off");

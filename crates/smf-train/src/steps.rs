@@ -99,7 +99,7 @@ pub fn self_supervised(
     let vfm = net.model.backbone_pair(&ln, &rn)?;
     let (vl, vr) = as_slices(&vfm);
     let (fl, fr) = net.model.features(&ln, &rn, vl, vr, bn_train)?;
-    let out = net.model.head.forward_maps(&fl, &fr, size, bn_train, true)?;
+    let out = net.model.refined(net.model.head.forward_maps(&fl, &fr, size, bn_train, true)?, &ln);
     let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
     // augmented branch: key encoder ξ (no gradient), shared cost head (gradient)
     let vfm_aug = net.model.backbone_pair(&lan, &ran)?;
@@ -107,7 +107,7 @@ pub fn self_supervised(
         let (al, ar) = as_slices(&vfm_aug);
         net.key_features.forward_t(&lan, &ran, al, ar, bn_train)
     })?;
-    let d_aug = net.model.head.forward_maps(&kl, &kr, size, bn_train, false)?.disparity;
+    let d_aug = net.model.refined(net.model.head.forward_maps(&kl, &kr, size, bn_train, false)?, &lan).disparity;
     // right view by the flip trick, for the left-right check only
     let d_right = right_view_disparity(net, &ln, &rn, bn_train)?;
     // the losses in float32 under autocast (the contrastive keys too, so the queue stays float32)
