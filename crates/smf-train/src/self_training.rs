@@ -37,6 +37,11 @@ pub struct SelfTrainingConfig {
     /// The census arbitration among the aids (as `[eval] arbitrate`).
     #[serde(default = "yes")]
     pub arbitrate: bool,
+    /// From the first round on, each step trains on the labels alone (the teacher term and the
+    /// replay; [`crate::steps::distill`]): one pass with gradient instead of three, so about
+    /// three times the steps in the same time; before the first round the stage's own step runs.
+    #[serde(default)]
+    pub distill: bool,
 }
 
 /// The pixels of the aided map that become labels ([`SelfTrainingConfig::confidence`]).

@@ -79,6 +79,17 @@ pub fn teacher_loss(net: &TrainNet, maps: &[Tensor], teacher: &Tensor, cfg: &Los
     Ok(supervised_loss(maps, teacher, &cfg.output_weights, &supervised_config(net, cfg))? / sum)
 }
 
+/// A distillation step (`[finetune.self_training] distill`; not the paper's): the teacher term
+/// alone, λ_t × [`teacher_loss`] of the standard branch's maps to the self-training labels `[B, H,
+/// W]` — one pass with gradient instead of the self-supervised step's three.
+pub fn distill(net: &TrainNet, pair: Pair<'_>, labels: &Tensor, cfg: &LossConfig, bn_train: bool) -> Result<Objective> {
+    let out = net.model.forward_maps(&imagenet_normalize(pair.left), &imagenet_normalize(pair.right), bn_train, true)?;
+    let maps = out.training_maps().unwrap_or(std::slice::from_ref(&out.disparity));
+    let loss = fp32(Island::Losses, labels.device(), |f| Ok::<_, smf_core::Error>(teacher_loss(net, &casts(f, maps), labels, cfg)? * cfg.weights.teacher))?;
+    let value = loss.f_double_value(&[])?;
+    Ok(Objective { total: loss, values: vec![("teacher", value), ("total", value)] })
+}
+
 /// Self-supervised step (§3.5): `standard` and `augmented` share geometry (same crop); `teacher`
 /// proxy labels `[B, H, W]` add the teacher term when the stage has them. Every pass runs
 /// BatchNorm on batch statistics when `bn_train`, else on the running ones.

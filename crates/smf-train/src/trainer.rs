@@ -527,13 +527,20 @@ impl Trainer {
                 let aug = Pair { left: tb.aug_left.as_ref().ok_or_else(missing)?, right: tb.aug_right.as_ref().ok_or_else(missing)? };
                 // the batch's disparity is the teacher's proxy when the stage has one (never GT)
                 let teacher = cfg.teacher.as_ref().filter(|t| t.enabled).and(tb.disparity.as_ref()).map(|t| t.squeeze_dim(1));
-                let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, cfg.batchnorm.is_batch(), &mut rng)?;
-                record.insert("valid_fraction".into(), out.valid_fraction);
-                let objective = match inputs.replay {
-                    Some((weight, rb)) => out.objective.plus("replay", weight, &self.replay_objective(rb, cfg)?)?,
-                    None => out.objective,
+                let distills = cfg.self_training().is_some_and(|st| st.distill && st.round_at(cfg.steps, state.step).is_some());
+                let (objective, new_keys) = match (distills, teacher.as_ref()) {
+                    (true, Some(labels)) => (steps::distill(&self.net, pair, labels, &self.cfg.losses, cfg.batchnorm.is_batch())?, None),
+                    _ => {
+                        let out = steps::self_supervised(&self.net, queue, pair, aug, teacher.as_ref(), &self.cfg.losses, cfg.batchnorm.is_batch(), &mut rng)?;
+                        record.insert("valid_fraction".into(), out.valid_fraction);
+                        (out.objective, Some(out.new_keys))
+                    }
                 };
-                (objective, Some(out.new_keys))
+                let objective = match inputs.replay {
+                    Some((weight, rb)) => objective.plus("replay", weight, &self.replay_objective(rb, cfg)?)?,
+                    None => objective,
+                };
+                (objective, new_keys)
             }
         }) };
         let (objective, new_keys) = smf_core::autocast::maybe(self.device, cfg.precision.autocast(), forward)?;

@@ -61,7 +61,7 @@ fn resume_is_exact(make: impl Fn(&std::path::Path, &str) -> TrainConfig, cpu: &C
         }
     }
     // the contrastive term is present in fine-tuning, so the queue and EMA were exercised
-    assert!(want_fine.iter().all(|r| r.contains_key("contrastive")));
+    assert!(want_fine.iter().any(|r| r.contains_key("contrastive")));
     full
 }
 
@@ -92,9 +92,11 @@ fn fine_tuning_with_replay_resumes_exactly() {
     assert!((a["total"] - b["total"] - 0.5 * a["replay"]).abs() < 1e-4 * a["total"].abs().max(1.0), "{a:?} vs {b:?}");
 }
 
-/// Self-training (`[finetune.self_training]`, rounds before fine-tuning steps 0 and 2): the
-/// labels of each round are made once and read back by a resumed run (the split run resumes at
-/// fine-tuning step 3), so the teacher term comes back exactly; the run folder keeps each round.
+/// Self-training with distillation (`[finetune.self_training]`, rounds before fine-tuning steps 1
+/// and 2, `distill = true`): step 0 is the self-supervised step with the SGBM-style teacher, the
+/// later ones train on the labels alone; each round's labels are made once and read back by a
+/// resumed run (the split run resumes at fine-tuning step 3), so every term comes back exactly; the
+/// run folder keeps each round.
 #[test]
 fn self_training_resumes_exactly() {
     let _one = serial();
@@ -115,12 +117,14 @@ fn self_training_resumes_exactly() {
     };
     let edit = |t: String| {
         t.lines().map(in_tmp).collect::<Vec<_>>().join("\n").replace("teacher = { enabled = false }", "teacher = { suffix = \".sgbm.pfm\" }")
-            .replace("[finetune.self_training]\nenabled = false\n", "[finetune.self_training]\nenabled = true\nrounds = [0, 2]\n")
+            .replace("[finetune.self_training]\nenabled = false\n", "[finetune.self_training]\nenabled = true\nrounds = [1, 2]\ndistill = true\n")
             .replace(root.to_str().unwrap(), scene.to_str().unwrap())
     };
     let full = resume_is_exact(|dir, out| config_with(dir, out, &edit), CpuInfo::current());
     let fine = losses(&full, Stage::Finetune);
     assert!(fine.iter().all(|r| r.get("teacher").is_some_and(|v| v.is_finite() && *v > 0.0)), "{fine:?}");
+    let dual: Vec<bool> = fine.iter().map(|r| r.contains_key("contrastive")).collect();
+    assert_eq!(dual, [true, false, false, false], "the dual-branch step until the first round, then distillation: {fine:?}");
     for run in ["full", "split"] {
         let rounds: Vec<_> = std::fs::read_dir(tmp.path().join(run).join("self_training")).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(rounds.len(), 2, "{run}: {rounds:?}");
