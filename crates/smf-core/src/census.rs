@@ -4,8 +4,12 @@
 //! disagrees with it, the classical matching cost decides, as MC-CNN's post-processing lets a
 //! matching cost, not the network alone, settle a pixel (Žbontar & LeCun 2016).
 //!
-//! No cost volume is built: the cost of a map is gathered per window offset at each pixel's own
-//! integer disparities, so memory is a few `[B, H, W]` maps whatever the disparity range.
+//! No cost volume is built: the cost of a map is gathered at each pixel's own integer
+//! disparities, so memory is a few `[B, H, W]` maps whatever the disparity range. Two paths give
+//! the same integers, hence the same arbitration to the bit: [`PackedCensus`] (what [`arbitrate`]
+//! runs) packs each pixel's census in a `u64` on plain buffers, rows over the cores, and counts
+//! the Hamming distance with `count_ones`; [`CensusCost`] (what [`arbitrate_exact`] runs, the
+//! reference) builds the same transform and cost from tensor ops, one per window offset.
 
 use crate::{Error, Result};
 use tch::{Kind, Tensor};
@@ -173,11 +177,7 @@ impl CensusCost {
 
     /// `map` `[B, (1,) H, W]` as flat float values on the transforms' device, its size checked.
     fn flat(&self, map: &Tensor, what: &str) -> Result<Tensor> {
-        let m = if map.dim() == 4 { map.f_squeeze_dim(1)? } else { map.shallow_clone() };
-        if m.size() != self.size() {
-            return Err(Error::shape(what, format!("{:?} like the pair", self.size()), m.size()));
-        }
-        Ok(m.f_to_kind(Kind::Float)?.f_to_device(self.left.device())?.f_flatten(0, -1)?)
+        flat_on(map, &self.size(), self.left.device(), what)
     }
 
     /// The cost at `pixels` (flat indices into `[B, H, W]`, int64 `[N]`) of each disparity
@@ -201,28 +201,244 @@ impl CensusCost {
     }
 }
 
+/// `map` `[B, (1,) H, W]` as flat float values on `device`, its size checked against `size`.
+fn flat_on(map: &Tensor, size: &[i64], device: tch::Device, what: &str) -> Result<Tensor> {
+    let m = if map.dim() == 4 { map.f_squeeze_dim(1)? } else { map.shallow_clone() };
+    if m.size() != size {
+        return Err(Error::shape(what, format!("{size:?} like the pair"), m.size()));
+    }
+    Ok(m.f_to_kind(Kind::Float)?.f_to_device(device)?.f_flatten(0, -1)?)
+}
+
+/// The pixels an arbitration decides: where the fill map has a value, differs from the network's
+/// by more than the rule's least difference, and (given) lies among `among`.
+struct Candidates {
+    /// Flat `[B·H·W]` bool.
+    mask: Tensor,
+    /// Their flat indices, int64 `[N]`.
+    pixels: Tensor,
+    /// The network's and the fill map's values there, float `[N]` each.
+    net: Tensor,
+    fill: Tensor,
+    /// `[B, H, W]`.
+    size: Vec<i64>,
+}
+
+impl Candidates {
+    /// The candidates of a pair of size `size` (`[B, H, W]`), on `device`.
+    fn new(size: &[i64], device: tch::Device, d_net: &Tensor, fill: &Tensor, rule: &Arbitration, among: Option<&Tensor>) -> Result<Self> {
+        let (d, f) = (flat_on(d_net, size, device, "network disparity")?, flat_on(fill, size, device, "fill disparity")?);
+        let mut mask = f.f_isfinite()?.f_logical_and(&f.f_gt(0.0)?)?.f_logical_and(&(&d - &f).f_abs()?.f_gt(rule.min_difference)?)?;
+        if let Some(among) = among {
+            if among.size() != size {
+                return Err(Error::shape("pixels to arbitrate among", format!("{size:?} like the pair"), among.size()));
+            }
+            mask = mask.f_logical_and(&among.f_to_kind(Kind::Bool)?.f_to_device(device)?.f_flatten(0, -1)?)?;
+        }
+        let pixels = mask.f_nonzero()?.f_view([-1])?;
+        Ok(Self { net: d.f_take(&pixels)?, fill: f.f_take(&pixels)?, mask, pixels, size: size.to_vec() })
+    }
+
+    /// `[B, H, W]` bool: the candidates where `cheaper` (`[N]` bool) holds.
+    fn decided(&self, cheaper: &Tensor) -> Result<Tensor> {
+        Ok(self.mask.f_zeros_like()?.f_masked_scatter(&self.mask, &cheaper.f_to_device(self.mask.device())?)?.f_view(self.size.as_slice())?)
+    }
+}
+
 /// Census arbitration: the pixels `[B, H, W]` (bool) where the fill map `fill` `[B, (1,) H, W]`
 /// (not finite or ≤ 0 = none) should replace the network's `d_net`: it has a value there, the two
 /// differ by more than `rule.min_difference` px and its census cost on the pair (`[B, 3, H, W]`
 /// RGB in 0..1) is lower by more than `rule.margin`. Only `among` (`[B, H, W]` bool, e.g. the
 /// pixels that pass the left-right check) are considered when given: the cost is computed at
 /// those candidates alone. The occlusion fill then treats these pixels like those that fail the
-/// left-right check ([`crate::geometry::fill_failed`]).
+/// left-right check ([`crate::geometry::fill_failed`]). Computed on packed bits
+/// ([`PackedCensus`]); the same mask as [`arbitrate_exact`]'s to the bit. The result lies on the
+/// left image's device.
 pub fn arbitrate(left: &Tensor, right: &Tensor, d_net: &Tensor, fill: &Tensor, rule: &Arbitration, among: Option<&Tensor>) -> Result<Tensor> {
+    let _s = crate::profile::span("aid.census arbitration");
+    rule.validate()?;
+    let census = PackedCensus::new(left, right, rule.radius, rule.window)?;
+    let c = Candidates::new(&census.size(), tch::Device::Cpu, d_net, fill, rule, among)?;
+    let pixels: Vec<usize> = Vec::<i64>::try_from(&c.pixels)?.into_iter().map(|p| p as usize).collect();
+    let (net, fill) = (Vec::<f32>::try_from(&c.net)?, Vec::<f32>::try_from(&c.fill)?);
+    let costs = census.at_pixels(&pixels, &[&net, &fill]);
+    let margin = rule.margin as f32;
+    let cheaper: Vec<bool> = costs[1].iter().zip(&costs[0]).map(|(f, n)| f + margin < *n).collect();
+    c.decided(&Tensor::f_from_slice(&cheaper)?)?.f_to_device(left.device()).map_err(Into::into)
+}
+
+/// [`arbitrate`] by the tensor reference path ([`CensusCost`]: one gather per window offset and
+/// disparity, popcount by SWAR on int64 tensors), on the left image's device.
+pub fn arbitrate_exact(left: &Tensor, right: &Tensor, d_net: &Tensor, fill: &Tensor, rule: &Arbitration, among: Option<&Tensor>) -> Result<Tensor> {
     rule.validate()?;
     let cost = CensusCost::new(left, right, rule.radius, rule.window)?;
-    let (d, f) = (cost.flat(d_net, "network disparity")?, cost.flat(fill, "fill disparity")?);
-    let mut candidates = f.f_isfinite()?.f_logical_and(&f.f_gt(0.0)?)?.f_logical_and(&(&d - &f).f_abs()?.f_gt(rule.min_difference)?)?;
-    if let Some(among) = among {
-        if among.size() != cost.size() {
-            return Err(Error::shape("pixels to arbitrate among", format!("{:?} like the pair", cost.size()), among.size()));
-        }
-        candidates = candidates.f_logical_and(&among.f_to_kind(Kind::Bool)?.f_to_device(d.device())?.f_flatten(0, -1)?)?;
+    let c = Candidates::new(&cost.size(), cost.left.device(), d_net, fill, rule, among)?;
+    let costs = cost.at_pixels(&c.pixels, &[&c.net, &c.fill])?;
+    c.decided(&(&costs[1] + rule.margin).f_lt_tensor(&costs[0])?)
+}
+
+/// `[B, 3, H, W]` or `[3, H, W]` RGB in 0..1 → the grey levels of [`grey`] on a plain buffer
+/// (`[B, H, W]` row-major) and that size; a non-finite value is refused.
+fn grey_levels(rgb: &Tensor, what: &str) -> Result<(Vec<u8>, [usize; 3])> {
+    let x = match rgb.dim() {
+        3 => rgb.f_unsqueeze(0)?,
+        4 => rgb.shallow_clone(),
+        _ => return Err(Error::shape(what, "[B, 3, H, W] or [3, H, W]", rgb.size())),
+    };
+    if x.size()[1] != 3 {
+        return Err(Error::shape(what, "3 channels (RGB)", x.size()));
     }
-    let pixels = candidates.f_nonzero()?.f_view([-1])?;
-    let costs = cost.at_pixels(&pixels, &[&d.f_take(&pixels)?, &f.f_take(&pixels)?])?;
-    let cheaper = (&costs[1] + rule.margin).f_lt_tensor(&costs[0])?;
-    Ok(candidates.f_zeros_like()?.f_masked_scatter(&candidates, &cheaper)?.f_view(cost.size().as_slice())?)
+    let s: Vec<usize> = x.size().iter().map(|&n| n as usize).collect();
+    let v = Vec::<f64>::try_from(x.f_to_device(tch::Device::Cpu)?.f_to_kind(Kind::Double)?.f_contiguous()?.f_flatten(0, -1)?)?;
+    if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+        return Err(Error::invalid(what, format!("a non-finite value ({bad}): the census needs RGB in 0..1")));
+    }
+    // OpenCV's BGR2GRAY of the 8-bit image, as `grey` computes it (torch's `round`: half to even)
+    let level = |x: f64| (x * 255.0).round_ties_even().clamp(0.0, 255.0) as u32;
+    let plane = s[2] * s[3];
+    let mut out = Vec::with_capacity(s[0] * plane);
+    for rgb in v.chunks(3 * plane) {
+        let (r, g, b) = (&rgb[..plane], &rgb[plane..2 * plane], &rgb[2 * plane..]);
+        out.extend((0..plane).map(|p| ((4899 * level(r[p]) + 9617 * level(g[p]) + 1868 * level(b[p]) + (1 << 13)) >> 14) as u8));
+    }
+    Ok((out, [s[0], s[2], s[3]]))
+}
+
+/// The `h × w` plane `g` with `r` replicated pixels on every side: `(h + 2r) × (w + 2r)`.
+fn replicated(g: &[u8], h: usize, w: usize, r: usize) -> Vec<u8> {
+    let pw = w + 2 * r;
+    let mut out = Vec::with_capacity((h + 2 * r) * pw);
+    for y in 0..h + 2 * r {
+        let row = &g[y.saturating_sub(r).min(h - 1) * w..][..w];
+        out.extend(std::iter::repeat_n(row[0], r).chain(row.iter().copied()).chain(std::iter::repeat_n(row[w - 1], r)));
+    }
+    out
+}
+
+/// One row `y` of census codes from the replicated plane `p` (width `pw`): bit k set where the
+/// k-th neighbour (row-major, centre skipped) is darker than the pixel ([`census`]'s bits).
+fn census_row(p: &[u8], pw: usize, y: usize, r: usize, out: &mut [u64]) {
+    let w = out.len();
+    let centre = &p[(y + r) * pw + r..][..w];
+    out.fill(0);
+    let mut bit = 0;
+    for dy in 0..=2 * r {
+        for dx in (0..=2 * r).filter(|&dx| (dy, dx) != (r, r)) {
+            let n = &p[(y + dy) * pw + dx..][..w];
+            for ((o, &c), &v) in out.iter_mut().zip(centre).zip(n) {
+                *o |= u64::from(v < c) << bit;
+            }
+            bit += 1;
+        }
+    }
+}
+
+/// The census codes of every `h × w` plane of `grey` (replicated borders), rows over the cores.
+fn census_codes(grey: &[u8], [_, h, w]: [usize; 3], r: usize) -> Vec<u64> {
+    let mut out = vec![0u64; grey.len()];
+    for (g, o) in grey.chunks(h * w).zip(out.chunks_mut(h * w)) {
+        let p = replicated(g, h, w, r);
+        crate::weighted_median::for_row_bands(o, w, |y0, band| {
+            for (i, row) in band.chunks_mut(w).enumerate() {
+                census_row(&p, w + 2 * r, y0 + i, r, row);
+            }
+        });
+    }
+    out
+}
+
+/// The census matching cost of a stereo pair on packed bits: each pixel's census (48 bits at
+/// radius 3) in a `u64`, the Hamming distance by `count_ones`, the box sums in integers. The
+/// same costs as [`CensusCost`] to the bit (the sums are integers; their mean and the linear
+/// interpolation are the same float32 operations).
+#[derive(Debug)]
+pub struct PackedCensus {
+    left: Vec<u64>,
+    right: Vec<u64>,
+    size: [usize; 3],
+    window: usize,
+    bits: u32,
+}
+
+impl PackedCensus {
+    /// The census transforms of the pair (`[B, 3, H, W]` or `[3, H, W]` RGB in 0..1, finite, the
+    /// same size) at `radius`, for costs averaged over `window × window`.
+    pub fn new(left: &Tensor, right: &Tensor, radius: i64, window: i64) -> Result<Self> {
+        Arbitration { radius, window, ..Arbitration::default() }.validate()?;
+        let ((gl, size), (gr, size_r)) = (grey_levels(left, "left image")?, grey_levels(right, "right image")?);
+        if size != size_r {
+            return Err(Error::shape("right image", format!("{size:?} like the left image (grey)"), size_r.iter().map(|&n| n as i64).collect::<Vec<_>>()));
+        }
+        let r = radius as usize;
+        let bits = ((2 * r + 1) * (2 * r + 1) - 1) as u32;
+        Ok(Self { left: census_codes(&gl, size, r), right: census_codes(&gr, size, r), size, window: window as usize, bits })
+    }
+
+    /// `[B, H, W]` like the pair.
+    pub fn size(&self) -> Vec<i64> {
+        self.size.iter().map(|&n| n as i64).collect()
+    }
+
+    /// The census codes of the left and right views, `[B, H, W]` row-major (bit k as [`census`]'s).
+    pub fn codes(&self) -> (&[u64], &[u64]) {
+        (&self.left, &self.right)
+    }
+
+    /// The `window²` box sum (borders replicated) at flat pixel `k` of `[B, H, W]` of the Hamming
+    /// distances at integer disparity `d` (all bits where the match leaves the view).
+    fn box_sum(&self, k: usize, d: usize) -> u32 {
+        let [_, h, w] = self.size;
+        let (base, y, x, q) = (k / (h * w) * (h * w), (k / w % h) as isize, (k % w) as isize, (self.window / 2) as isize);
+        let mut sum = 0;
+        for oy in -q..=q {
+            let row = base + (y + oy).clamp(0, h as isize - 1) as usize * w;
+            for ox in -q..=q {
+                let xx = (x + ox).clamp(0, w as isize - 1) as usize;
+                sum += if xx >= d { (self.left[row + xx] ^ self.right[row + xx - d]).count_ones() } else { self.bits };
+            }
+        }
+        sum
+    }
+
+    /// The cost at flat pixel `k` of the real disparity `v` ([`CensusCost::at_pixels`]'s rule:
+    /// linear between the integer disparities around it, clamped to `[0, W]`, non-finite = 0).
+    fn cost(&self, k: usize, v: f32) -> f32 {
+        let d = if v.is_finite() { v } else { 0.0 }.clamp(0.0, self.size[2] as f32);
+        let d0 = d.floor();
+        let f = d - d0;
+        let n = (self.window * self.window) as f32;
+        let (a0, a1) = (self.box_sum(k, d0 as usize) as f32 / n, self.box_sum(k, d0 as usize + 1) as f32 / n);
+        a0 * (1.0 - f) + a1 * f
+    }
+
+    /// The cost at `pixels` (flat indices into `[B, H, W]`) of each disparity list `values` (px,
+    /// real; as long as `pixels`), the pixels over the cores.
+    pub fn at_pixels(&self, pixels: &[usize], values: &[&[f32]]) -> Vec<Vec<f32>> {
+        values
+            .iter()
+            .map(|v| {
+                let mut out = vec![0f32; pixels.len()];
+                crate::weighted_median::for_row_bands(&mut out, 1, |i0, chunk| {
+                    for (i, c) in chunk.iter_mut().enumerate() {
+                        *c = self.cost(pixels[i0 + i], v[i0 + i]);
+                    }
+                });
+                out
+            })
+            .collect()
+    }
+
+    /// The cost of each real-valued disparity map `[B, (1,) H, W]` at every pixel → `[B, H, W]`.
+    pub fn at(&self, maps: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let s = self.size();
+        let all: Vec<usize> = (0..self.left.len()).collect();
+        let mut out = Vec::new();
+        for (i, m) in maps.iter().enumerate() {
+            let v = Vec::<f32>::try_from(flat_on(m, &s, tch::Device::Cpu, &format!("disparity map {} of the census cost", i + 1))?)?;
+            out.push(Tensor::f_from_slice(&self.at_pixels(&all, &[&v]).remove(0))?.f_view(s.as_slice())?);
+        }
+        Ok(out)
+    }
 }
 
 #[cfg(test)]
