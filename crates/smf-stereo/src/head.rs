@@ -252,7 +252,10 @@ impl CostHead {
         let mean4 = pred2_s4.detach();
         drop(s_reg);
         let u3 = Uncertainty { gamma: &self.gamma_s3, beta: &self.beta_s3 };
-        let samples_s3 = sample(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2);
+        let samples_s3 = {
+            let _s = span("head.sampler_1/4");
+            sample(&mean4, &spread(&p4, &values, &mean4), &u3, [h / 4, w / 4], self.cfg.samples_s3, self.cfg.maxdisp, 2)
+        };
         let vol3 = {
             let _s = span("head.volume_1/4 (warped)");
             self.warped(fl, fr, 1, &samples_s3, self.cfg.num_groups, hints)?
@@ -268,7 +271,10 @@ impl CostHead {
 
         let mean3 = pred1_s3.detach();
         let u2 = Uncertainty { gamma: &self.gamma_s2, beta: &self.beta_s2 };
-        let samples_s2 = sample(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1);
+        let samples_s2 = {
+            let _s = span("head.sampler_1/2");
+            sample(&mean3, &spread(&p3, &samples_s3, &mean3), &u2, [h / 2, w / 2], self.cfg.samples_s2, self.cfg.maxdisp, 1)
+        };
         let vol2 = {
             let _s = span("head.volume_1/2 (warped)");
             self.warped(fl, fr, 0, &samples_s2, self.cfg.num_groups / 2, hints)?

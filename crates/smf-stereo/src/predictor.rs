@@ -8,6 +8,7 @@ use crate::config::StereoConfig;
 use crate::forward::infer_guided;
 use crate::guidance::Hints;
 use smf_core::census::Arbitration;
+use smf_core::profile;
 use smf_core::weighted_median::WeightedMedian;
 use smf_core::checkpoint::{Checkpoint, LoadReport, RenameRules};
 use smf_core::geometry::{left_right_error, right_view};
@@ -175,7 +176,10 @@ pub struct Arbiter<'a> {
 /// [`WEIGHTED_MEDIAN`] guided by it instead of the plain median. Returns the map and the share of
 /// pixels arbitrated to `fallback` (0 without).
 pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>, guide: Option<&Tensor>) -> Result<(Tensor, f64)> {
-    let mut keep = smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX)?;
+    let mut keep = {
+        let _s = profile::span("aid.left-right check");
+        smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX)?
+    };
     let mut share = 0.0;
     if let Some(a) = arbiter {
         let fill = fallback.ok_or_else(|| Error::invalid("census arbitration", "needs a classical map to fill from (fill_with / --fill-with)"))?;
@@ -183,10 +187,16 @@ pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Te
         share = take.f_to_kind(Kind::Double)?.f_mean(Kind::Double)?.double_value(&[]);
         keep = keep.f_logical_and(&take.f_logical_not()?)?;
     }
-    let (filled, _) = smf_core::geometry::fill_failed(dl, &keep, fallback)?;
+    let (filled, _) = {
+        let _s = profile::span("aid.occlusion fill");
+        smf_core::geometry::fill_failed(dl, &keep, fallback)?
+    };
     let smoothed = match guide {
         Some(image) => smf_core::weighted_median::weighted_median(&filled, image, &WEIGHTED_MEDIAN)?,
-        None => smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)?,
+        None => {
+            let _s = profile::span("aid.median");
+            smf_core::geometry::median_filter(&filled, MEDIAN_SIZE)?
+        }
     };
     Ok((smoothed, share))
 }
@@ -447,7 +457,10 @@ impl Predictor {
                 return Err(Error::shape("disparity hints", format!("[{}, 1, {}, {}] like the pair", ls[0], ls[2], ls[3]), hs));
             }
         }
-        let (dl, sigma) = self.run_guided(&l, &r, hints)?;
+        let (dl, sigma) = {
+            let _s = profile::span("network pass (left view)");
+            self.run_guided(&l, &r, hints)?
+        };
         let lr = want.confidence && want.left_right;
         let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
@@ -463,6 +476,7 @@ impl Predictor {
 
     /// The right-view disparity of a checked pair, by the flip trick.
     fn right_pass(&self, l: &Tensor, r: &Tensor) -> Result<Tensor> {
+        let _s = profile::whole("aid.flipped pass (left-right check)");
         right_view(|a, b| self.run(a, b), l, r)
     }
 

@@ -82,14 +82,17 @@ impl FusionFeatures {
             let _s = span("features.mla");
             self.mla.forward(vfm_left, vfm_right)
         };
-        let _s = span("features.fuse_decoder_heads");
-        let mut fused: Vec<Tensor> = vec![enc[0].shallow_clone()];
-        for (i, fuse) in self.fuse.iter().enumerate() {
-            let e = &enc[i + 1];
-            let v = mla[self.tap_for_level(i)].upsample_bilinear2d([e.size()[2], e.size()[3]], false, None, None);
-            fused.push(Tensor::cat(&[e, &v], 1).apply_t(fuse, train));
-        }
-        let fused: Levels = fused.try_into().expect("five levels");
+        let fused: Levels = {
+            let _s = span("features.fusion (MLA into FPN)");
+            let mut fused: Vec<Tensor> = vec![enc[0].shallow_clone()];
+            for (i, fuse) in self.fuse.iter().enumerate() {
+                let e = &enc[i + 1];
+                let v = mla[self.tap_for_level(i)].upsample_bilinear2d([e.size()[2], e.size()[3]], false, None, None);
+                fused.push(Tensor::cat(&[e, &v], 1).apply_t(fuse, train));
+            }
+            fused.try_into().expect("five levels")
+        };
+        let _s = span("features.fpn_decoder_heads");
         Ok(self.heads.forward_t(&self.decoder.forward_t(&fused, train), train).split_views(b))
     }
 }
