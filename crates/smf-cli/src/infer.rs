@@ -123,18 +123,37 @@ fn unit_interval(v: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// Where one kind of output goes: a named file (one pair) or `<folder>/<name>.<ext>`.
+/// Where one kind of output goes: a named file (one pair) or `<folder>/<name><suffix>.<ext>`; the
+/// suffix is empty unless another kind of output would write the same files (same folder and
+/// extension, e.g. `--out out/ --confidence out/`: then `<name>_confidence.<ext>`).
 #[derive(Debug, Clone)]
 enum Target {
     File(PathBuf),
-    Dir(PathBuf, &'static str),
+    Dir(PathBuf, &'static str, &'static str),
 }
 
 impl Target {
     fn path(&self, name: &str) -> PathBuf {
         match self {
             Self::File(p) => p.clone(),
-            Self::Dir(d, ext) => d.join(format!("{name}.{ext}")),
+            Self::Dir(d, ext, suffix) => d.join(format!("{name}{suffix}.{ext}")),
+        }
+    }
+}
+
+/// Give each folder target that shares its folder and extension with an earlier one its kind's
+/// suffix (`_right`, `_viz`, `_depth`, `_confidence`), saying so once, so that no kind of output
+/// overwrites another's.
+fn separate(kinds: [(&str, &'static str, &mut Option<Target>); 5]) {
+    let mut taken: Vec<(PathBuf, &'static str, &str)> = Vec::new();
+    for (flag, suffix, target) in kinds {
+        if let Some(Target::Dir(dir, ext, own)) = target {
+            let (ext, key): (&'static str, PathBuf) = (*ext, crate::outputs::same_file_key(dir));
+            if let Some((_, _, first)) = taken.iter().find(|(d, e, _)| *d == key && *e == ext) {
+                *own = suffix;
+                eprintln!("note: {flag} writes into the folder of {first} ({}) with the same extension: its files are <name>{suffix}.{ext}", dir.display());
+            }
+            taken.push((key, ext, flag));
         }
     }
 }
@@ -171,23 +190,32 @@ impl Targets {
         let ext = a.format.ext();
         let depth_ext = if a.format == Format::Png { "pfm" } else { ext };
         let pick = |p: &Option<PathBuf>, f: &dyn Fn(&Path) -> Result<Target>, dir_ext: &'static str| -> Result<Option<Target>> {
-            p.as_deref().map(|p| if single { f(p) } else { Ok(Target::Dir(p.to_path_buf(), dir_ext)) }).transpose()
+            p.as_deref().map(|p| if single { f(p) } else { Ok(Target::Dir(p.to_path_buf(), dir_ext, "")) }).transpose()
         };
         if !single && DISPARITY_EXTS.contains(&ext_of(&a.out).as_str()) {
             bail!("--out {}: several pairs write into a folder (name one, and pick the files' format with --format)", a.out.display());
         }
         let disparity = if a.kitti_submission {
-            Some(Target::Dir(a.out.join("disp_0"), "png"))
+            Some(Target::Dir(a.out.join("disp_0"), "png", ""))
         } else {
             pick(&Some(a.out.clone()), &|p| disp_file("--out", p), ext)?
         };
-        Ok(Self {
+        let mut t = Self {
             disparity,
             right: pick(&a.right_disparity, &|p| disp_file("--right-disparity", p), ext)?,
             viz: pick(&a.viz, &|p| file_target("--viz", p, &["png"]), "png")?,
             depth: pick(&a.depth, &|p| file_target("--depth", p, &DEPTH_EXTS), depth_ext)?,
             confidence: pick(&a.confidence, &|p| file_target("--confidence", p, &DISPARITY_EXTS), ext)?,
-        })
+        };
+        let out = if a.kitti_submission { "--kitti-submission" } else { "--out" };
+        separate([
+            (out, "", &mut t.disparity),
+            ("--right-disparity", "_right", &mut t.right),
+            ("--viz", "_viz", &mut t.viz),
+            ("--depth", "_depth", &mut t.depth),
+            ("--confidence", "_confidence", &mut t.confidence),
+        ]);
+        Ok(t)
     }
 }
 

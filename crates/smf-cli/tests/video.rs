@@ -2,6 +2,9 @@
 //! frames of the real Motorcycle pair encoded losslessly into two videos decode to exactly the
 //! frames' pixels in any order (`smf_data::video::VideoPair`), and `smf infer` on the two videos
 //! writes exactly what it writes for the frames as image folders; bad videos are clear errors.
+//! The README's video command (`--out out/ --confidence out/ --format png`) keeps both maps of
+//! every frame, and with neither `SMF_FFMPEG` nor an `ffmpeg` on PATH the `.venv`'s static build
+//! is found.
 
 mod common;
 
@@ -120,4 +123,40 @@ fn bad_videos_are_clear_errors() {
     assert!(e.contains("junk.mp4") && e.contains("cannot read it as video"), "{e}");
     let e = run(&c.left, &c.right, Path::new("/nonexistent/ffmpeg"));
     assert!(e.contains("reading video needs ffmpeg") && e.contains("SMF_FFMPEG"), "{e}");
+}
+
+#[test]
+fn disparity_and_confidence_in_one_folder_keep_both_and_the_venvs_ffmpeg_is_found() {
+    let c = clip();
+    assert!(smf_data::video::venv_ffmpeg(&smf_core::workspace_root().join(".venv")).is_some(), "no imageio-ffmpeg in the .venv: run `cargo xtask setup`");
+    let ck = &checkpoints().plain;
+    let (both, apart) = (c.dir.join("both"), c.dir.join("apart"));
+    // no SMF_FFMPEG and a PATH without ffmpeg: only the checkout's .venv has one
+    let empty_path = c.dir.join("empty_path");
+    std::fs::create_dir_all(&empty_path).unwrap();
+    let net = ["infer", "--checkpoint", s(ck), "--device", "cpu", "--max-disp", "128", "--left", s(&c.left), "--right", s(&c.right), "--format", "png"];
+    let o = Command::new(BIN)
+        .args(net)
+        .args(["--out", s(&both), "--confidence", s(&both)])
+        .env_remove("SMF_FFMPEG")
+        .env("PATH", &empty_path)
+        .env("OMP_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("_confidence.png"), "the shared folder is said: {err}");
+    let o = smf_video(&[&net[..], &["--out", s(&apart.join("disp")), "--confidence", s(&apart.join("conf"))]].concat(), &ffmpeg());
+    assert!(o.status.success(), "{}", stderr(&o));
+    for k in 0..3 {
+        let name = format!("cam0_{k:06}");
+        assert_eq!(err.matches(&format!("wrote {}", both.join(format!("{name}.png")).display())).count(), 1, "{err}");
+        let disp = read_disparity(both.join(format!("{name}.png"))).unwrap();
+        assert_eq!(disp, read_disparity(apart.join(format!("disp/{name}.png"))).unwrap(), "frame {k}: disparity");
+        let conf = std::fs::read(both.join(format!("{name}_confidence.png"))).unwrap();
+        assert_eq!(conf, std::fs::read(apart.join(format!("conf/{name}.png"))).unwrap(), "frame {k}: confidence");
+    }
+    let mut names: Vec<String> = std::fs::read_dir(&both).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(names.len(), 6, "{names:?}");
 }

@@ -4,8 +4,9 @@
 //! are read in order (a smaller index than the next one restarts the decoders), and only the two
 //! frames being read are held, so memory stays flat on long sequences.
 //!
-//! The program is `SMF_FFMPEG` when set, else `ffmpeg` on `PATH` (Debian `apt-get install ffmpeg`;
-//! the `imageio-ffmpeg` wheel ships a static one).
+//! The program is `SMF_FFMPEG` when set, else `ffmpeg` on `PATH` (Debian `apt-get install ffmpeg`),
+//! else the static build of the `imageio-ffmpeg` wheel in the checkout's `.venv` (what
+//! `cargo xtask setup` installs): [`ffmpeg`].
 
 use crate::{Dataset, Image, StereoSample};
 use image::{DynamicImage, RgbImage};
@@ -23,16 +24,52 @@ pub fn is_video(path: &Path) -> bool {
     path.extension().is_some_and(|e| VIDEO_EXTS.contains(&e.to_string_lossy().to_lowercase().as_str()))
 }
 
-/// The ffmpeg program to run, checked to start.
+/// The ffmpeg program to run, checked to start: `SMF_FFMPEG` when set (and only it: a wrong one is
+/// an error, not a fall-through), else `ffmpeg` on `PATH`, else the checkout's `.venv` static build
+/// ([`venv_ffmpeg`]).
 pub fn ffmpeg() -> Result<PathBuf> {
-    let program = std::env::var_os("SMF_FFMPEG").map(PathBuf::from).unwrap_or_else(|| "ffmpeg".into());
-    match Command::new(&program).arg("-version").stdout(Stdio::null()).stderr(Stdio::null()).status() {
-        Ok(s) if s.success() => Ok(program),
-        _ => Err(Error::invalid(
-            format!("ffmpeg ({})", program.display()),
-            "reading video needs ffmpeg: install it (apt-get install ffmpeg, or pip install imageio-ffmpeg) or point SMF_FFMPEG at the program",
-        )),
+    ffmpeg_from(std::env::var_os("SMF_FFMPEG"), &smf_core::workspace_root().join(".venv"))
+}
+
+/// [`ffmpeg`] for a given value of `SMF_FFMPEG` and a given virtual environment.
+pub fn ffmpeg_from(explicit: Option<std::ffi::OsString>, venv: &Path) -> Result<PathBuf> {
+    let starts = |p: &Path| Command::new(p).arg("-version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success());
+    if let Some(p) = explicit.filter(|p| !p.is_empty()).map(PathBuf::from) {
+        if starts(&p) {
+            return Ok(p);
+        }
+        return Err(Error::invalid(format!("ffmpeg (SMF_FFMPEG={})", p.display()), "reading video needs ffmpeg, and SMF_FFMPEG names a program that does not run: point SMF_FFMPEG at an ffmpeg, or unset it"));
     }
+    let on_path = PathBuf::from("ffmpeg");
+    if starts(&on_path) {
+        return Ok(on_path);
+    }
+    if let Some(p) = venv_ffmpeg(venv).filter(|p| starts(p)) {
+        return Ok(p);
+    }
+    Err(Error::invalid(
+        "ffmpeg",
+        format!(
+            "reading video needs ffmpeg, and none was found (not SMF_FFMPEG, not `ffmpeg` on PATH, not imageio-ffmpeg's in {}): install it (apt-get install ffmpeg; or `cargo xtask setup`, which puts a static one in the .venv) or point SMF_FFMPEG at the program",
+            venv.display()
+        ),
+    ))
+}
+
+/// The static ffmpeg of the `imageio-ffmpeg` wheel in `venv`
+/// (`lib/python3.*/site-packages/imageio_ffmpeg/binaries/ffmpeg-*`), the newest name first.
+pub fn venv_ffmpeg(venv: &Path) -> Option<PathBuf> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(venv.join("lib"))
+        .ok()?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("python"))
+        .filter_map(|e| std::fs::read_dir(e.path().join("site-packages/imageio_ffmpeg/binaries")).ok())
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("ffmpeg")))
+        .collect();
+    found.sort();
+    found.pop()
 }
 
 /// Size and frame count of a video's first video stream.
@@ -203,5 +240,25 @@ impl Dataset for VideoPair {
 
     fn name(&self) -> &str {
         &self.name
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_venvs_static_ffmpeg_is_found_and_a_wrong_smf_ffmpeg_is_an_error() {
+        let venv = tempfile::tempdir().unwrap();
+        assert_eq!(venv_ffmpeg(venv.path()), None);
+        let bin = venv.path().join("lib/python3.11/site-packages/imageio_ffmpeg/binaries");
+        std::fs::create_dir_all(&bin).unwrap();
+        std::fs::write(bin.join("README.md"), "not a program").unwrap();
+        assert_eq!(venv_ffmpeg(venv.path()), None);
+        let exe = bin.join("ffmpeg-linux-x86_64-v9.0.2");
+        std::fs::write(&exe, "#!/bin/sh\nexit 0\n").unwrap();
+        assert_eq!(venv_ffmpeg(venv.path()), Some(exe));
+        let e = ffmpeg_from(Some("/nonexistent/ffmpeg".into()), venv.path()).unwrap_err().to_string();
+        assert!(e.contains("SMF_FFMPEG=/nonexistent/ffmpeg") && e.contains("does not run"), "{e}");
     }
 }
