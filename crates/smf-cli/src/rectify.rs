@@ -6,8 +6,13 @@
 //!
 //! One pair → `<out-dir>/im0.png`, `im1.png`, `calib.txt`; folders or patterns →
 //! `<out-dir>/left/<name>.png`, `<out-dir>/right/<name>.png` and one `<out-dir>/calib.txt`; with
-//! `--val-every N`, every N-th pair (the N-th, 2N-th, … in name order) goes to
+//! `--val-every N`, every N-th pair (the N-th, 2N-th, … in name order; the last one when there
+//! are fewer than N, so that two or more pairs always hold one back) goes to
 //! `<out-dir>/val/left/`, `<out-dir>/val/right/` instead, held back for validation.
+//!
+//! A Middlebury `calib.txt` describes pairs that are already rectified: the calibration file is
+//! copied byte for byte, and so is each PNG view; a view in another format is written as the
+//! PNG of its pixels (8-bit, as every output here).
 
 use crate::pairs;
 use crate::unrectified::warn_if_unrectified;
@@ -39,7 +44,8 @@ pub struct RectifyArgs {
     #[arg(long)]
     pub out_dir: PathBuf,
     /// Hold back every N-th pair (N ≥ 2) for validation: it goes to `<out-dir>/val/left/` and
-    /// `val/right/` instead of `left/` and `right/` (folders and patterns only).
+    /// `val/right/` instead of `left/` and `right/` (folders and patterns only). With fewer than N
+    /// pairs (and at least two) the last one is held back, and a note says so.
     #[arg(long, value_parser = clap::value_parser!(u64).range(2..))]
     pub val_every: Option<u64>,
     /// Free scaling as OpenCV's: 0 keeps only valid pixels, 1 keeps every source pixel (black borders); unset = OpenCV's default (-1).
@@ -80,6 +86,23 @@ fn maps(c: &StereoCalibration, alpha: Option<f64>) -> Result<Maps> {
 struct Layout {
     single: bool,
     val_every: Option<u64>,
+    pairs: usize,
+}
+
+impl Layout {
+    /// Whether pair `index` (0-based, name order) is held back: every N-th, or, when there are
+    /// fewer than N pairs but at least two, the last.
+    fn held_back(&self, index: usize) -> bool {
+        let Some(n) = self.val_every.filter(|_| !self.single) else { return false };
+        if (self.pairs as u64) < n {
+            return self.pairs >= 2 && index + 1 == self.pairs;
+        }
+        (index as u64 + 1) % n == 0
+    }
+
+    fn held(&self) -> usize {
+        (0..self.pairs).filter(|&i| self.held_back(i)).count()
+    }
 }
 
 /// Where pair `index` (0-based)'s rectified views go.
@@ -87,8 +110,7 @@ fn targets(out: &Path, layout: Layout, index: usize, s: &SampleFiles) -> (PathBu
     if layout.single {
         return (out.join("im0.png"), out.join("im1.png"));
     }
-    let held_back = layout.val_every.is_some_and(|n| (index as u64 + 1) % n == 0);
-    let dir = if held_back { out.join("val") } else { out.to_path_buf() };
+    let dir = if layout.held_back(index) { out.join("val") } else { out.to_path_buf() };
     (dir.join("left").join(format!("{}.png", s.name)), dir.join("right").join(format!("{}.png", s.name)))
 }
 
@@ -115,14 +137,26 @@ fn write_view(path: &Path, img: &Image) -> Result<()> {
     Ok(())
 }
 
-/// Rectify one pair and write both views.
+/// A view of an already rectified pair: the file itself when it is a PNG, else its pixels as one.
+fn copy_view(from: &Path, to: &Path, img: &Image) -> Result<()> {
+    if from.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+        let bytes = std::fs::read(from).with_context(|| format!("reading {}", from.display()))?;
+        smf_core::fs::atomic_write(to, &bytes).with_context(|| format!("writing {}", to.display()))?;
+        eprintln!("wrote {} (a copy of {})", to.display(), from.display());
+        return Ok(());
+    }
+    write_view(to, img)
+}
+
+/// Rectify one pair and write both views (an already rectified pair's views are copied).
 fn rectify_pair(c: &StereoCalibration, m: &Maps, s: &SampleFiles, to: (PathBuf, PathBuf)) -> Result<()> {
     let (l, r) = (read_view(c, "left", &s.left)?, read_view(c, "right", &s.right)?);
-    let apply = |img: Image, map: &Option<RectifyMap>| match map {
-        Some(m) => rectify::remap_bilinear(&img, m),
-        None => Ok(img),
+    let (Some(ml), Some(mr)) = (&m.left, &m.right) else {
+        warn_if_unrectified(&s.name, &l, &r);
+        copy_view(&s.left, &to.0, &l)?;
+        return copy_view(&s.right, &to.1, &r);
     };
-    let (l, r) = (apply(l, &m.left)?, apply(r, &m.right)?);
+    let (l, r) = (rectify::remap_bilinear(&l, ml)?, rectify::remap_bilinear(&r, mr)?);
     warn_if_unrectified(&s.name, &l, &r);
     write_view(&to.0, &l)?;
     write_view(&to.1, &r)
@@ -140,7 +174,13 @@ pub fn run(a: RectifyArgs) -> Result<()> {
     if let Some(n) = a.val_every.filter(|_| single) {
         bail!("--val-every {n} splits folders or patterns of pairs; --left {} is one image", a.left.display());
     }
-    let layout = Layout { single, val_every: a.val_every };
+    let layout = Layout { single, val_every: a.val_every, pairs: ds.len() };
+    if let Some(n) = a.val_every.filter(|&n| (ds.len() as u64) < n) {
+        match layout.held() {
+            0 => eprintln!("note: --val-every {n} with one pair: nothing is held back ({} is not written)", a.out_dir.join("val").display()),
+            _ => eprintln!("note: --val-every {n} with only {} pairs would hold none back: the last pair goes to {} instead", ds.len(), a.out_dir.join("val").display()),
+        }
+    }
     check_outputs(&a, ds.as_ref(), layout)?;
     if let Some(first) = ds.files(0) {
         // the size check before the maps, which are as large as the calibration says
@@ -152,9 +192,15 @@ pub fn run(a: RectifyArgs) -> Result<()> {
         rectify_pair(&calib, &m, s, targets(&a.out_dir, layout, i, s)).with_context(|| format!("pair {}/{} ({})", i + 1, ds.len(), s.name))?;
     }
     let path = a.out_dir.join("calib.txt");
-    let text = rectify::rectified_calib_txt(&calib, m.rect.as_ref());
-    smf_core::fs::atomic_write(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
-    let held = a.val_every.map_or(0, |n| ds.len() as u64 / n);
+    if calib.prerectified {
+        // already rectified: the calibration as it is, every key and digit kept
+        let bytes = std::fs::read(&a.calib).with_context(|| format!("reading {}", a.calib.display()))?;
+        smf_core::fs::atomic_write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+    } else {
+        let text = rectify::rectified_calib_txt(&calib, m.rect.as_ref());
+        smf_core::fs::atomic_write(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    let held = layout.held();
     let split = if held > 0 { format!(" ({held} held back in {})", a.out_dir.join("val").display()) } else { String::new() };
     eprintln!("wrote {}\n{} pair(s) rectified{split}", path.display(), ds.len());
     Ok(())

@@ -1,7 +1,8 @@
 //! `smf rectify` end to end: a synthetic pair rendered by OpenCV (scripts/rectify_scene.py: a
 //! textured fronto-parallel plane at a known depth, distorted cameras, the right one turned by
 //! about 2°) comes out with aligned rows and the plane's disparity and depth (from the written
-//! calib.txt) within 1 %; folders of pairs; a Middlebury calib.txt is carried over; a vertical
+//! calib.txt) within 1 %; folders of pairs, with at least one held back by --val-every; a
+//! Middlebury calib.txt and its PNG views are copied byte for byte; a vertical
 //! rig, a wrong image size and a bad calibration file are refused naming what is wrong.
 
 mod common;
@@ -153,15 +154,55 @@ fn val_every_holds_every_nth_pair_back_in_val() {
 }
 
 #[test]
-fn a_middlebury_calibration_is_already_rectified_and_carried_over() {
+fn fewer_pairs_than_val_every_still_hold_the_last_one_back() {
+    let (dir, _) = scene();
+    let (lf, rf) = (scratch().join("few/L"), scratch().join("few/R"));
+    for (src, dst) in [("left.png", &lf), ("right.png", &rf)] {
+        std::fs::create_dir_all(dst).unwrap();
+        for name in ["a", "b", "c"] {
+            std::fs::copy(dir.join(src), dst.join(format!("{name}.png"))).unwrap();
+        }
+    }
+    let out = scratch().join("few/out");
+    let (_, err) = ok(&["rectify", "--calib", s(&dir.join("rig.yml")), "--left", s(&lf), "--right", s(&rf), "--out-dir", s(&out), "--val-every", "10"]);
+    assert!(err.contains("--val-every 10 with only 3 pairs") && err.contains("3 pair(s) rectified (1 held back in"), "{err}");
+    for view in ["left", "right"] {
+        assert!(out.join(view).join("a.png").is_file() && out.join(view).join("b.png").is_file(), "{view}");
+        assert!(!out.join(view).join("c.png").exists() && out.join("val").join(view).join("c.png").is_file(), "{view}");
+    }
+}
+
+#[test]
+fn a_middlebury_calibration_and_its_png_views_are_copied_byte_for_byte() {
     let pair = small_pair();
+    // a calib.txt as Middlebury writes it: every key, digits the numbers' shortest form would change
+    let calib = scratch().join("middlebury_calib.txt");
+    let c = Calibration::read(&pair.calib).unwrap();
+    let text = format!(
+        "cam0=[{f} 0 {cx0}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx1}; 0 {f} {cy}; 0 0 1]\ndoffs=31.086\nbaseline=193.001\nwidth={w}\nheight={h}\nndisp=68\nisint=0\nvmin=23\nvmax=61\ndyavg=0\ndymax=0\n",
+        f = c.f,
+        cx0 = c.cx0,
+        cx1 = c.cx0 + 31.086,
+        cy = c.cy,
+        w = c.width.unwrap(),
+        h = c.height.unwrap()
+    );
+    std::fs::write(&calib, &text).unwrap();
     let out = scratch().join("middlebury_out");
-    ok(&["rectify", "--calib", s(&pair.calib), "--left", s(&pair.left), "--right", s(&pair.right), "--out-dir", s(&out)]);
-    assert_eq!(read_image(out.join("im0.png")).unwrap(), read_image(&pair.left).unwrap());
-    assert_eq!(read_image(out.join("im1.png")).unwrap(), read_image(&pair.right).unwrap());
-    let (a, b) = (Calibration::read(&pair.calib).unwrap(), Calibration::read(out.join("calib.txt")).unwrap());
-    assert_eq!((a.f, a.cx0, a.cx1, a.cy, a.baseline, a.width, a.height), (b.f, b.cx0, b.cx1, b.cy, b.baseline, b.width, b.height));
-    assert!((a.doffs - b.doffs).abs() < 1e-9);
+    ok(&["rectify", "--calib", s(&calib), "--left", s(&pair.left), "--right", s(&pair.right), "--out-dir", s(&out)]);
+    assert_eq!(std::fs::read_to_string(out.join("calib.txt")).unwrap(), text);
+    assert_eq!(std::fs::read(out.join("im0.png")).unwrap(), std::fs::read(&pair.left).unwrap());
+    assert_eq!(std::fs::read(out.join("im1.png")).unwrap(), std::fs::read(&pair.right).unwrap());
+    // a view in another format: the PNG of its pixels
+    let (jl, jr) = (scratch().join("middlebury_jpeg/left.jpg"), scratch().join("middlebury_jpeg/right.jpg"));
+    std::fs::create_dir_all(jl.parent().unwrap()).unwrap();
+    for (src, dst) in [(&pair.left, &jl), (&pair.right, &jr)] {
+        image::open(src).unwrap().to_rgb8().save(dst).unwrap();
+    }
+    let out = scratch().join("middlebury_jpeg/out");
+    ok(&["rectify", "--calib", s(&calib), "--left", s(&jl), "--right", s(&jr), "--out-dir", s(&out)]);
+    assert_eq!(read_image(out.join("im0.png")).unwrap(), read_image(&jl).unwrap());
+    assert_eq!(std::fs::read_to_string(out.join("calib.txt")).unwrap(), text);
 }
 
 fn write_small(path: &Path) {
