@@ -11,9 +11,14 @@ to a multiple of 16, blockSize 5, P1 = 8*3*b^2, P2 = 32*3*b^2 (OpenCV's document
 channels), disp12MaxDiff = 1 (left-right check), uniquenessRatio = 10, speckleWindowSize = 100,
 speckleRange = 2, mode SGBM (5 paths). The output is a little-endian PFM of the left disparity in
 pixels with +inf where SGBM gives no value (holes, the left-right check, the first numDisparities
-columns), so a metric that counts holes as errors sees them.
+columns), so a metric that counts holes as errors sees them. Beside it, `<out>.json` records what
+made it (the search range asked for, the block size and this script's SHA-256): a map is up to date only when it
+is newer than its images and made with the same range by the same script (`smf teacher` checks
+the same record).
 """
 import argparse
+import hashlib
+import json
 import pathlib
 import sys
 
@@ -40,6 +45,16 @@ def write_pfm(path, d):
     tmp.replace(path)
 
 
+def stamp_path(out):
+    out = pathlib.Path(out)
+    return out.with_name(out.name + ".json")
+
+
+def stamp(max_disp, block):
+    """What a map depends on besides its images: the range asked for, the block and this script."""
+    return {"max_disp": float(max_disp), "block": int(block), "script_sha256": hashlib.sha256(pathlib.Path(__file__).read_bytes()).hexdigest()}
+
+
 def run(left_path, right_path, out, max_disp, block):
     left, right = cv2.imread(left_path, cv2.IMREAD_COLOR), cv2.imread(right_path, cv2.IMREAD_COLOR)
     for name, img in ((left_path, left), (right_path, right)):
@@ -51,12 +66,18 @@ def run(left_path, right_path, out, max_disp, block):
         sys.exit(f"sgbm: max disparity {max_disp} for {left_path} must be in (0, image width {left.shape[1]})")
     d = sgbm(left, right, max_disp, block)
     write_pfm(out, d)
+    stamp_path(out).write_text(json.dumps(stamp(max_disp, block)) + "\n")
     print(f"sgbm {out} density={np.isfinite(d).mean() * 100:.2f}%")
 
 
-def fresh(out, *inputs):
-    out = pathlib.Path(out)
-    return out.is_file() and all(out.stat().st_mtime >= pathlib.Path(i).stat().st_mtime for i in inputs)
+def fresh(out, max_disp, block, *inputs):
+    out, record = pathlib.Path(out), stamp_path(out)
+    if not (out.is_file() and record.is_file()) or any(out.stat().st_mtime < pathlib.Path(i).stat().st_mtime for i in inputs):
+        return False
+    try:
+        return json.loads(record.read_text()) == stamp(max_disp, block)
+    except ValueError:
+        return False
 
 
 def main():
@@ -79,7 +100,7 @@ def main():
         if len(parts) != 4:
             sys.exit(f"sgbm: job line {n} has {len(parts)} fields, expected left, right, out, max_disp")
         left, right, out, max_disp = parts
-        if fresh(out, left, right, __file__):
+        if fresh(out, max_disp, a.block, left, right):
             print(f"sgbm {out} up to date")
             continue
         run(left, right, out, float(max_disp), a.block)

@@ -268,7 +268,7 @@ fn pretrain(extra: &[String]) -> Result<()> {
 /// `cargo xtask heldout [--checkpoint C] [smf train args]`: evaluate C (a training checkpoint or
 /// exported weights of the main job's network) on the pre-training's held-out synthetic scenes,
 /// with no training step: `smf train` over a config made of the stage-3 pre-training's `[eval]`
-/// and `init = C` (runs/heldout/).
+/// and `init = C` (runs/heldout/, which holds the latest evaluation only).
 fn heldout(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
@@ -281,8 +281,14 @@ fn heldout(extra: &[String]) -> Result<()> {
     let stage3 = root().join(STAGES[2].0);
     let out_dir = root().join("runs/heldout");
     let config = heldout_config(&stage3, &checkpoint, &out_dir)?;
-    std::fs::create_dir_all(&out_dir)?;
     let path = out_dir.join("heldout.toml");
+    // the previous evaluation (of another checkpoint: `smf train` refuses a folder holding
+    // another run) is this command's own scratch; its numbers were printed
+    if path.is_file() {
+        eprintln!("xtask heldout: replacing the previous evaluation in {}", out_dir.display());
+        std::fs::remove_dir_all(&out_dir)?;
+    }
+    std::fs::create_dir_all(&out_dir)?;
     std::fs::write(&path, config)?;
     run(cargo().args(["run", "--quiet", "--release", "-p", "smf-cli", "--", "train", "--quiet", "--config"]).arg(&path).args(&rest))
 }

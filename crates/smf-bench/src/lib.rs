@@ -20,7 +20,7 @@ pub mod stats;
 pub mod suite;
 pub mod worker;
 
-pub use case::Case;
+pub use case::{Case, Work};
 pub use harness::{run_case, BenchLine};
 pub use options::BenchOptions;
 pub use profile::profile_case;

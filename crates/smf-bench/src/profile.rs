@@ -2,7 +2,9 @@
 //! each cost volume, each group of hourglasses, regression, output upsampling), from the spans the
 //! network marks (`smf_core::profile`). The case is set up exactly as for its `bench` line (the
 //! worker's weights and inputs); after the warm-up runs, `n` profiled runs give per-stage means.
-//! One line per stage: `profile <case> stage="<name>" ms=<mean per run> share=<% of the forward>`.
+//! One line per stage: `profile <case> stage="<name>" ms=<mean per run> depth=<spans open around
+//! it> share=<% of the forward>` (the Motorcycle main-job case: the left view's pass with the
+//! network's stages inside it at depth 1, the flipped pass as one stage, then each aid).
 
 use crate::case::Case;
 use crate::options::BenchOptions;
@@ -31,7 +33,7 @@ pub fn profile_case(case: &Case, worker: &mut TorchWorker, dir: &Path, opts: &Be
     let mut lines = vec![format!("profile {name} total_ms={total_ms:.1} n={n}")];
     for s in &stages {
         let ms = 1e3 * s.total.as_secs_f64() / n as f64;
-        lines.push(format!("profile {name} stage={:?} ms={ms:.1} share={:.1}%", s.name, 100.0 * ms / total_ms));
+        lines.push(format!("profile {name} stage={:?} ms={ms:.1} depth={} share={:.1}%", s.name, s.depth, 100.0 * ms / total_ms));
     }
     Ok(lines)
 }

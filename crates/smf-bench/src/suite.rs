@@ -30,6 +30,7 @@ pub fn default_cases(cuda: bool, bf16: bool) -> Vec<Case> {
     ];
     if !cuda {
         cases.push(Case::Onnx { h: 256, w: 512 });
+        cases.extend(motorcycle_cases());
     }
     if bf16 {
         let twins: Vec<Case> = cases.iter().filter(|c| matches!(c, Case::Dinov2 { .. } | Case::TrainStep { .. }) || c.name() == "smformer_dinov2_vit_s_512x768").cloned().collect();
@@ -41,6 +42,14 @@ pub fn default_cases(cuda: bool, bf16: bool) -> Vec<Case> {
         cases.push(Case::SmFormer { preset: "sam_vit_l".into(), h: 384, w: 1248 });
     }
     cases
+}
+
+/// Issue 37's lines on the whole Motorcycle pair (CPU; ours alone): the shipped network, the main
+/// job's output (`--fill-occlusions --fill-with .sgbm.pfm --arbitrate`), and the weighted median
+/// and the census arbitration each by its fast and its exact path.
+pub fn motorcycle_cases() -> Vec<Case> {
+    use crate::case::Work;
+    [Work::Network, Work::MainJob, Work::WeightedMedian { exact: false }, Work::WeightedMedian { exact: true }, Work::Census { exact: false }, Work::Census { exact: true }].into_iter().map(Case::Motorcycle).collect()
 }
 
 /// Small versions of every kind with a reference, for the harness's end-to-end test.

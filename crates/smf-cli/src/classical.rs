@@ -9,9 +9,10 @@
 
 use anyhow::{Context, Result};
 use smf_core::census::Arbitration;
-use smf_data::teacher::{read_classical_map, teacher_path};
+use smf_data::teacher::{clamp_to, read_classical_map, teacher_path};
 use smf_data::Dataset;
 use smf_stereo::{Aids, GuidanceConfig, Hints, Tensor};
+use std::path::PathBuf;
 
 /// The classical-aid flags of `smf infer` and `smf eval`.
 #[derive(Debug, Clone, clap::Args)]
@@ -56,20 +57,33 @@ impl ClassicalArgs {
     }
 
     /// The aids of pair `index` of `ds` (`width × height`): its hints and its map to fill from,
-    /// each read and size-checked (`None` without the flag); a missing map is an error naming the file.
-    pub fn for_pair(&self, ds: &dyn Dataset, index: usize, width: usize, height: usize) -> Result<Aids> {
+    /// each read and checked ([`read_classical_map`]: the pair's size, no value at or beyond its
+    /// width), values above `max_disp` (the predictor's clamp, `--max-disp`) clamped to it with a
+    /// warning that counts them (`None` without the flag); a missing map is an error naming the file.
+    pub fn for_pair(&self, ds: &dyn Dataset, index: usize, width: usize, height: usize, max_disp: Option<f64>) -> Result<Aids> {
         let map = |flag: &str, suffix: &Option<String>| -> Result<Option<Tensor>> {
             let Some(suffix) = suffix else { return Ok(None) };
             let files = ds.files(index).with_context(|| format!("{flag} needs pairs read from files ({} is not)", ds.name()))?;
             let path = teacher_path(&files.left, suffix);
-            if !path.is_file() {
-                anyhow::bail!("{flag} {suffix}: {} does not exist (make it with `smf teacher`, or scripts/sgbm.py)", path.display());
+            let mut m = read_classical_map(&path, width, height).with_context(|| format!("{flag} {suffix}"))?;
+            if let Some(max) = max_disp {
+                let n = clamp_to(&mut m, max as f32);
+                if n > 0 {
+                    eprintln!("warning: {flag} {}: {n} of {} pixels above --max-disp {max} clamped to it", path.display(), m.data.len());
+                }
             }
-            let m = read_classical_map(&path, width, height).with_context(|| format!("reading {} ({flag})", path.display()))?;
             Ok(Some(m.tensor()?))
         };
         let hints = map("--hints", &self.hints)?.map(|t| Hints::new(&t, self.config()?).map_err(anyhow::Error::from)).transpose()?;
         Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)?, arbitrate: self.arbitrate.then(Arbitration::default) })
+    }
+
+    /// The classical map of every pair of `ds` each flag reads (`--fill-with`, `--hints`): inputs
+    /// no output of the run may overwrite.
+    pub fn inputs(&self, ds: &dyn Dataset) -> Vec<(String, PathBuf)> {
+        let flags = [("--fill-with", &self.fill_with), ("--hints", &self.hints)];
+        let suffixes = flags.into_iter().filter_map(|(flag, s)| s.as_ref().map(|s| (flag, s)));
+        suffixes.flat_map(|(flag, suffix)| (0..ds.len()).filter_map(|i| ds.files(i)).map(move |f| (format!("{flag} map"), teacher_path(&f.left, suffix)))).collect()
     }
 
     /// `, occlusions filled, guided by .sgbm.pfm hints` (empty without aids), for table titles.

@@ -23,10 +23,16 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    /// From a calibration file's values (`what` names the file in errors), checked: a positive
-    /// focal length and baseline, finite principal points, and a `doffs` no larger than the image
-    /// is wide (it is the x-difference of the two principal points).
-    pub fn from_calibration(c: &Calibration, what: &str, width: usize) -> Result<Self> {
+    /// From a calibration file's values (`what` names the file in errors) for a `width × height`
+    /// pair, checked: the image size the file states (where it states one) is the pair's, a
+    /// positive focal length and baseline, finite principal points, and a `doffs` no larger than
+    /// the image is wide (it is the x-difference of the two principal points).
+    pub fn from_calibration(c: &Calibration, what: &str, (width, height): (usize, usize)) -> Result<Self> {
+        if let (Some(w), Some(h)) = (c.width, c.height) {
+            if (w, h) != (width, height) {
+                bail!("{what}: the calibration is for {w}x{h} images but the pair is {width}x{height}; use the calib.txt of this camera at this size (a crop or a resize changes f, cx, cy and doffs)");
+            }
+        }
         let g = Self { f: c.f, baseline: c.baseline, doffs: c.doffs, cx: c.cx0, cy: c.cy };
         if !(g.f.is_finite() && g.f > 0.0) {
             bail!("{what}: focal length {} (cam0[0][0]) must be positive", g.f);
@@ -70,6 +76,25 @@ pub fn depth_map(disp: &DisparityMap, g: &Geometry) -> DisparityMap {
     DisparityMap { width: disp.width, height: disp.height, data, valid }
 }
 
+/// [`depth_map`] of pair `name`, refused when the geometry leaves no depth where the disparity
+/// has values (every `d + doffs <= 0`: an empty map and point cloud), with a warning counting the
+/// pixels it drops when some have one.
+pub fn checked_depth_map(disp: &DisparityMap, g: &Geometry, name: &str) -> Result<DisparityMap> {
+    let depth = depth_map(disp, g);
+    let (had, kept) = (disp.valid_count(), depth.valid_count());
+    if had > 0 && kept == 0 {
+        bail!(
+            "{name}: doffs {} leaves no pixel with a depth (every disparity d has d + doffs <= 0, the largest d is {:.1} px): check the calibration's doffs (cx1 - cx0 of the rectified cameras; 0 after `smf rectify`)",
+            g.doffs,
+            disp.data.iter().zip(&disp.valid).filter(|(_, v)| **v).map(|(d, _)| *d).fold(0.0f32, f32::max)
+        );
+    }
+    if kept < had {
+        eprintln!("warning: {name}: {} of {had} pixels have d + doffs <= 0 (doffs {}) and no depth", had - kept, g.doffs);
+    }
+    Ok(depth)
+}
+
 /// Write the valid pixels of `depth` as a binary little-endian PLY (`x y z` float, `red green blue` uchar).
 pub fn write_ply(path: &Path, depth: &DisparityMap, color: &Image, g: &Geometry) -> Result<()> {
     if (color.width, color.height) != (depth.width, depth.height) || color.channels != 3 {
@@ -109,7 +134,7 @@ mod tests {
     #[test]
     fn middlebury_formula_and_plain_formula() {
         let c = Calibration::read(smf_core::workspace_root().join("data/motorcycle/calib.txt")).unwrap();
-        let g = Geometry::from_calibration(&c, "calib.txt", 741).unwrap();
+        let g = Geometry::from_calibration(&c, "calib.txt", (741, 500)).unwrap();
         let z = g.depth(40.0).unwrap() as f64;
         assert!((z - c.baseline * c.f / (40.0 + c.doffs)).abs() < 1e-2, "{z}");
         let g = Geometry::from_focal_baseline(700.0, 0.5, 101, 51).unwrap();
@@ -123,8 +148,22 @@ mod tests {
             (Calibration { doffs: 1e9, ..c.clone() }, "doffs"),
             (Calibration { cy: f64::INFINITY, ..c.clone() }, "principal point"),
         ] {
-            let err = Geometry::from_calibration(&bad, "bad/calib.txt", 741).unwrap_err().to_string();
+            let err = Geometry::from_calibration(&bad, "bad/calib.txt", (741, 500)).unwrap_err().to_string();
             assert!(err.contains("bad/calib.txt") && err.contains(needle), "{err}");
         }
+        let err = Geometry::from_calibration(&c, "calib.txt", (256, 192)).unwrap_err().to_string();
+        assert!(err.contains("for 741x500 images but the pair is 256x192"), "{err}");
+        let no_size = Calibration { width: None, height: None, ..c.clone() };
+        assert!(Geometry::from_calibration(&no_size, "calib.txt", (256, 192)).is_ok(), "a file without a size is not checked");
+    }
+
+    #[test]
+    fn a_doffs_that_leaves_no_depth_is_refused() {
+        let g = Geometry { f: 700.0, baseline: 1.0, doffs: -100.0, cx: 1.0, cy: 1.0 };
+        let disp = DisparityMap::from_values(3, 1, vec![10.0, 50.0, f32::INFINITY]);
+        let err = checked_depth_map(&disp, &g, "p").unwrap_err().to_string();
+        assert!(err.contains("p: doffs -100 leaves no pixel with a depth") && err.contains("50.0 px"), "{err}");
+        let some = DisparityMap::from_values(3, 1, vec![10.0, 150.0, 120.0]);
+        assert_eq!(checked_depth_map(&some, &g, "p").unwrap().valid, [false, true, true]);
     }
 }

@@ -210,7 +210,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if let Some(dir) = &a.save {
         outputs.extend((0..n).filter_map(|i| ds.files(i)).map(|f| ("--save".to_string(), dir.join(format!("{}.pfm", f.name)))));
     }
-    crate::outputs::check_distinct(&crate::outputs::inputs_of(ds.as_ref(), model_args.checkpoint.as_deref()), &outputs)?;
+    let mut inputs = crate::outputs::inputs_of(ds.as_ref(), model_args.checkpoint.as_deref());
+    inputs.extend(a.classical.inputs(ds.as_ref()));
+    crate::outputs::check_distinct(&inputs, &outputs)?;
     let predictor = model::predictor(&model_args)?;
     let (mut total, mut lines) = (Vec::new(), Vec::new());
     for i in 0..n {
@@ -222,7 +224,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         };
         model::check_input(&predictor, &model_args, &s.name, &s.left)?;
         let (w, h) = (s.left.width, s.left.height);
-        let aids = a.classical.for_pair(ds.as_ref(), i, w, h)?;
+        let aids = a.classical.for_pair(ds.as_ref(), i, w, h, predictor.max_disparity())?;
         let want = MapRequest { fill_occlusions: a.classical.fill_occlusions, ..MapRequest::default() };
         let (pred, _, _) = model::guard(&s.name, w, h, || model::predict_maps(&predictor, &s.left, &s.right, want, &aids))?;
         if let Some(dir) = &a.save {

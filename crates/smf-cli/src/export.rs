@@ -192,22 +192,84 @@ fn parse_report(report: &str) -> Result<OnnxReport> {
     })
 }
 
-/// Refuse an ONNX graph whose float ops depart from libtorch (on the same hypotheses) by more than
-/// the bound, or whose hypotheses differ where rounding cannot explain it.
+/// Refuse an ONNX graph that departs from `smf infer` by more than the bound at any pixel, naming
+/// the op: the float ops (against libtorch on the same integer hypotheses), or the cascade's
+/// integer hypotheses (CFNet's `.long()`, a `Cast` to int64 in the graph), which onnxruntime's
+/// float rounding sends to the neighbouring integer where libtorch's value lies that close to one.
 fn onnx_within_bound(r: &OnnxReport, pair: &CheckPair, out: &Path) -> Result<()> {
-    if r.unexplained > 0 {
+    within_bound("the ONNX export's float ops against libtorch on the integer hypotheses it picked", r.same_hypotheses, pair, out)?;
+    let d = r.vs_infer;
+    if !(d.px <= BOUND_PX) {
+        let op = if r.differ.starts_with("0/") {
+            "no cascade hypothesis changed, so a float op departs".to_string()
+        } else {
+            format!(
+                "the op that departs is the Cast to int64 of the cascade's disparity hypotheses (CFNet's `.long()`): {} of them truncate to the neighbouring integer, where onnxruntime's float rounding differs from libtorch's ({} where libtorch's value is not within rounding of an integer)",
+                r.differ, r.unexplained
+            )
+        };
         bail!(
-            "the ONNX export picks other integer disparity hypotheses than `smf infer` at {} place(s) where libtorch's value is not within rounding of an integer ({} differ in all) on {}: an op departs from libtorch; {} not written",
-            r.unexplained,
-            r.differ,
+            "the ONNX export differs from `smf infer` by {:.4} px at x={}, y={} on {}, more than the {BOUND_PX} px bound ({op}): {} not written; export TorchScript (exact), or check on your own pair with --check-left/--check-right",
+            d.px,
+            d.x,
+            d.y,
             pair.what,
             out.display()
         );
     }
-    within_bound("the ONNX export against libtorch on the integer hypotheses it picked", r.same_hypotheses, pair, out)?;
-    let why = if r.differ.starts_with("0/") { "no cascade hypothesis changed".to_string() } else { format!("{} cascade hypotheses truncate to the neighbouring integer, where onnxruntime's float rounding differs from libtorch's", r.differ) };
-    eprintln!("the ONNX export against `smf infer`: max_abs_err={:.3e} px at x={}, y={} ({why})", r.vs_infer.px, r.vs_infer.x, r.vs_infer.y);
+    eprintln!("the ONNX export against `smf infer`: max_abs_err={:.3e} px at x={}, y={} ({} cascade hypotheses changed; bound {BOUND_PX} px)", d.px, d.x, d.y, r.differ);
     Ok(())
+}
+
+/// At most the bytes a saved TorchScript module of `p`'s network takes: its variables (the
+/// module's constants) and room for the code, the pickles and the zip's records.
+fn saved_bytes(p: &Predictor) -> u64 {
+    let vars = p.var_store().variables();
+    let data: u64 = vars.values().map(|t| (t.numel() * t.kind().elt_size_in_bytes()) as u64 + 64).sum();
+    data + data / 20 + (16 << 20)
+}
+
+/// What the filesystem of `dir` and the process's file-size limit (`ulimit -f`) let one file
+/// grow to, in bytes (`None` where neither can be read).
+fn room_in(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: a zeroed statvfs / rlimit is a valid value for the calls to fill; `c` is a C string
+    let (free, limit) = unsafe {
+        let mut fs: libc::statvfs = std::mem::zeroed();
+        let free = (libc::statvfs(c.as_ptr(), &mut fs) == 0).then(|| fs.f_bavail as u64 * fs.f_frsize as u64);
+        let mut rl: libc::rlimit = std::mem::zeroed();
+        let limit = (libc::getrlimit(libc::RLIMIT_FSIZE, &mut rl) == 0 && rl.rlim_cur != libc::RLIM_INFINITY).then_some(rl.rlim_cur as u64);
+        (free, limit)
+    };
+    match (free, limit) {
+        (Some(f), Some(l)) => Some(f.min(l)),
+        (f, l) => f.or(l),
+    }
+}
+
+/// Refuse to save the module into `dir` when it may not fit: libtorch's writer does not report a
+/// failed write (a full disk, a file-size limit) as an error but aborts the whole process.
+fn check_room(dir: &Path, need: u64, out: &Path) -> Result<()> {
+    let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+    match room_in(dir) {
+        Some(room) if room < need => bail!(
+            "--out {}: the export needs up to {:.1} MiB in {}, but only {:.1} MiB can be written there (free space, or the file-size limit `ulimit -f`); free some space or write elsewhere",
+            out.display(),
+            mib(need),
+            dir.display(),
+            mib(room)
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// Create the missing folders of `dir`, returning the ones created (deepest last), so that a
+/// failed export can remove them again.
+fn create_parents(dir: &Path) -> Result<Vec<PathBuf>> {
+    let missing: Vec<PathBuf> = dir.ancestors().take_while(|d| !d.as_os_str().is_empty() && !d.exists()).map(Path::to_path_buf).collect();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating the folder {} of --out", dir.display()))?;
+    Ok(missing.into_iter().rev().collect())
 }
 
 /// Convert the traced module at `traced` to ONNX at `onnx` and run it on the pair under
@@ -244,16 +306,33 @@ pub fn run(a: ExportArgs) -> Result<()> {
     let module = model::guard("the traced pair", w as usize, h as usize, || smf_stereo::export::trace(&p, h, w))?;
 
     let dir = a.out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = tempfile::Builder::new().prefix(".smf-export").tempdir_in(dir).with_context(|| format!("creating a temporary folder in {}", dir.display()))?;
+    let created = create_parents(dir)?;
+    let result = save_checked(&a, &p, &module, dir, &pair, &reference);
+    if result.is_err() {
+        // the folders this run made for --out go again (the temp folder went with its guard)
+        for d in created.iter().rev() {
+            let _ = std::fs::remove_dir(d);
+        }
+    }
+    result
+}
+
+/// Save `module` into a temp folder in `dir`, check it (and its ONNX conversion) on the pair
+/// against `reference`, and move the file to `--out`; the temp folder is removed on any failure.
+fn save_checked(a: &ExportArgs, p: &Predictor, module: &CModule, dir: &Path, pair: &CheckPair, reference: &DisparityMap) -> Result<()> {
+    let (h, w) = (a.height, a.width);
+    let need = saved_bytes(p) * if a.format == ExportFormat::Onnx { 2 } else { 1 };
+    check_room(dir, need, &a.out)?;
+    let tmp = tempfile::Builder::new().prefix(".smf-export").tempdir_in(dir).with_context(|| format!("--out {}: creating a temporary folder in {}", a.out.display(), dir.display()))?;
     let traced = tmp.path().join("traced.pt");
-    module.save(&traced).with_context(|| format!("writing {}", traced.display()))?;
-    let got = model::guard("the check pair (TorchScript)", w as usize, h as usize, || run_torchscript(&traced, &pair, p.device()))?;
-    within_bound("the TorchScript export against `smf infer`", departure(&got, &reference), &pair, &a.out)?;
+    module.save(&traced).with_context(|| format!("writing --out {}", a.out.display()))?;
+    let got = model::guard("the check pair (TorchScript)", w as usize, h as usize, || run_torchscript(&traced, pair, p.device()))?;
+    within_bound("the TorchScript export against `smf infer`", departure(&got, reference), pair, &a.out)?;
     let file = match a.format {
         ExportFormat::Torchscript => traced,
         ExportFormat::Onnx => {
             let onnx = tmp.path().join("model.onnx");
-            onnx_within_bound(&to_onnx(&traced, &onnx, &pair, &reference)?, &pair, &a.out)?;
+            onnx_within_bound(&to_onnx(&traced, &onnx, pair, reference)?, pair, &a.out)?;
             onnx
         }
     };
@@ -273,11 +352,36 @@ mod tests {
         assert_eq!((r.vs_infer.px, r.vs_infer.x, r.vs_infer.y), (3.56, 17, 4));
         assert_eq!((r.same_hypotheses.px, r.same_hypotheses.x, r.same_hypotheses.y, r.unexplained, r.differ.as_str()), (1e-3, 3, 5, 1, "2/100"));
         let pair = CheckPair { left: Image::filled(3, 2, 3, 0.0), right: Image::filled(3, 2, 3, 0.0), what: "p".into() };
-        let err = onnx_within_bound(&r, &pair, Path::new("m.onnx")).unwrap_err().to_string();
-        assert!(err.contains("at 1 place(s)") && err.contains("2/100"), "{err}");
-        assert!(onnx_within_bound(&OnnxReport { unexplained: 0, ..r }, &pair, Path::new("m.onnx")).is_ok());
+        // 3.56 px from `smf infer`, two hypotheses changed: refused, naming the op, the error and the pixel
+        for unexplained in [0, 1] {
+            let err = onnx_within_bound(&OnnxReport { unexplained, ..parse_report(line).unwrap() }, &pair, Path::new("m.onnx")).unwrap_err().to_string();
+            for needle in ["differs from `smf infer` by 3.5600 px at x=17, y=4", "0.05 px bound", "Cast to int64", "`.long()`", "2/100", "onnxruntime's float rounding", "m.onnx not written"] {
+                assert!(err.contains(needle), "{needle:?} not in {err}");
+            }
+        }
+        let within = |px: f64, differ: &str| OnnxReport { vs_infer: Departure { px, x: 0, y: 0 }, differ: differ.into(), unexplained: 0, same_hypotheses: r.same_hypotheses };
+        assert!(onnx_within_bound(&within(0.049, "2/100"), &pair, Path::new("m.onnx")).is_ok(), "within the bound, kept");
+        let err = onnx_within_bound(&within(0.2, "0/100"), &pair, Path::new("m.onnx")).unwrap_err().to_string();
+        assert!(err.contains("a float op departs"), "{err}");
+        let far = OnnxReport { same_hypotheses: Departure { px: 0.3, x: 1, y: 1 }, ..within(0.01, "0/100") };
+        assert!(onnx_within_bound(&far, &pair, Path::new("m.onnx")).unwrap_err().to_string().contains("float ops against libtorch"));
         assert!(parse_report("nothing").is_err());
         assert!(parse_report("onnx opset=18 max_abs_err=1").is_err());
+    }
+
+    /// The size estimate the disk check relies on holds: the saved tiny module is no larger.
+    #[test]
+    fn a_saved_module_fits_in_the_estimated_room() {
+        tch::manual_seed(0);
+        let p = Predictor::new(&StereoConfig::preset("tiny").unwrap(), tch::Device::Cpu).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("m.pt");
+        smf_stereo::export::trace(&p, 64, 96).unwrap().save(&file).unwrap();
+        let (size, need) = (std::fs::metadata(&file).unwrap().len(), saved_bytes(&p));
+        assert!(size <= need && need < size * 2 + (32 << 20), "saved {size} B, estimated {need} B");
+        assert!(room_in(dir.path()).is_some_and(|r| r > 0));
+        let err = check_room(dir.path(), u64::MAX, Path::new("x/m.pt")).unwrap_err().to_string();
+        assert!(err.contains("--out x/m.pt") && err.contains("free some space"), "{err}");
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! KITTI submission folders, colour-mapped views and error maps, right-view disparity, depth
 //! and coloured point clouds, and a warning for pairs that look unrectified.
 
-use crate::depth::{depth_map, write_ply, Geometry};
+use crate::depth::{checked_depth_map, write_ply, Geometry};
 use crate::model::{self, ModelArgs};
 use crate::pairs::{self, SplitArg};
 use crate::unrectified::warn_if_unrectified;
@@ -114,6 +114,10 @@ pub struct InferArgs {
     /// Classical aids (off by default: the paper's network alone).
     #[command(flatten)]
     pub classical: crate::classical::ClassicalArgs,
+    /// Print the milliseconds of each stage of each pair's prediction (the network's stages, the
+    /// flipped pass, each aid) as a table on stderr.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 fn unit_interval(v: &str) -> std::result::Result<f64, String> {
@@ -237,7 +241,7 @@ fn geometry(a: &InferArgs, sample: &StereoSample) -> Result<Geometry> {
     }
     let what = a.calib.as_ref().map_or_else(|| format!("{}: calib.txt", sample.name), |c| format!("--calib {}", c.display()));
     match &sample.calibration {
-        Some(c) => Geometry::from_calibration(c, &what, sample.left.width),
+        Some(c) => Geometry::from_calibration(c, &what, (sample.left.width, sample.left.height)),
         None => bail!("{}: --depth needs a calib.txt (--calib, or the dataset's) or --focal and --baseline", sample.name),
     }
 }
@@ -269,7 +273,8 @@ fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, Pa
 /// Refuse a run whose outputs would overwrite one another or any input (images, GT,
 /// calibration, checkpoint), before anything is read or computed.
 fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
-    let inputs = crate::outputs::inputs_of(ds, a.model.checkpoint.as_deref());
+    let mut inputs = crate::outputs::inputs_of(ds, a.model.checkpoint.as_deref());
+    inputs.extend(a.classical.inputs(ds));
     crate::outputs::check_distinct(&inputs, &output_files(a, t, ds))
 }
 
@@ -299,7 +304,7 @@ fn print_metrics(name: &str, disp: &DisparityMap, gt: &DisparityMap) -> Result<(
 /// Depth from `disp` through the pair's geometry at `path`, and its point cloud beside it (`.ply`).
 fn write_depth(a: &InferArgs, path: &Path, s: &StereoSample, disp: &DisparityMap) -> Result<()> {
     let g = geometry(a, s)?;
-    let depth = depth_map(disp, &g);
+    let depth = checked_depth_map(disp, &g, &s.name)?;
     write(path, &depth)?;
     let ply = path.with_extension("ply");
     write_ply(&ply, &depth, &s.left, &g)?;
@@ -421,10 +426,14 @@ fn stream(a: &InferArgs, t: &Targets, p: &Predictor, ds: &dyn Dataset, first: St
         for (i, s) in std::iter::once(Ok(first)).chain(in_rx.iter()).enumerate() {
             let s = s?;
             prepare(a, t, p, &s)?;
-            let aids = a.classical.for_pair(ds, i, s.left.width, s.left.height)?;
+            let aids = a.classical.for_pair(ds, i, s.left.width, s.left.height, p.max_disparity())?;
             let t0 = std::time::Instant::now();
-            let (disp, right, conf) = predict_sample(a, t, p, &s, &aids)?;
+            let (predicted, profile) = smf_core::profile::profiled(a.profile, Some(p.device()), &s.name, || predict_sample(a, t, p, &s, &aids));
+            let (disp, right, conf) = predicted?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
+            if let Some(table) = profile {
+                bar.suspend(|| eprint!("{table}"));
+            }
             stats.network_ms.push(ms);
             bar.suspend(|| eprintln!("{}: {}x{} predicted in {:.2} s", s.name, s.left.width, s.left.height, ms / 1e3));
             if out_tx.send(Predicted { sample: s, disp, right, conf }).is_err() {

@@ -15,8 +15,9 @@ use tch::{Device, Kind, Tensor};
 /// Where the network comes from (shared by `infer` and `eval`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
-    /// Network: a preset (tiny, sam_vit_b, sam_vit_l, dinov2_vit_l, dam_v2_vit_l, cfnet) or a TOML file;
-    /// default: the one a training checkpoint was trained with, else tiny.
+    /// Network: a preset (tiny, dinov2_vit_s, dinov2_vit_s_refine, sam_vit_b, sam_vit_l, dinov2_vit_l, dam_v2_vit_l, cfnet)
+    /// or a TOML file; default: the one a training checkpoint was trained with (the shipped
+    /// weights: dinov2_vit_s), else tiny.
     #[arg(long)]
     pub config: Option<String>,
     /// Weights: a training checkpoint, a safetensors of the network, or an official CFNet .pth/.tar.

@@ -7,17 +7,7 @@ use smf_data::Dataset;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// One spelling per file: absolute, with the folder resolved where it exists (symlinks, `..`).
-pub fn same_file_key(p: &Path) -> PathBuf {
-    if let Ok(c) = p.canonicalize() {
-        return c;
-    }
-    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    match (abs.parent().and_then(|d| d.canonicalize().ok()), abs.file_name()) {
-        (Some(dir), Some(name)) => dir.join(name),
-        _ => abs,
-    }
-}
+pub use smf_core::fs::same_file_key;
 
 /// Refuse `outputs` (the flag asking for each, and its file) when one of them is one of
 /// `inputs` (what each is, and its file) or two of them are the same file.
@@ -39,13 +29,7 @@ pub fn check_distinct(inputs: &[(String, PathBuf)], outputs: &[(String, PathBuf)
 /// The files a run over `ds` reads (each pair's views, ground truth and calibration) and its
 /// `--checkpoint`, each named for messages.
 pub fn inputs_of(ds: &dyn Dataset, checkpoint: Option<&Path>) -> Vec<(String, PathBuf)> {
-    let mut inputs: Vec<(String, PathBuf)> = Vec::new();
-    for s in (0..ds.len()).filter_map(|i| ds.files(i).cloned()) {
-        inputs.push(("left image".into(), s.left));
-        inputs.push(("right image".into(), s.right));
-        inputs.extend(s.disparity.map(|p| ("ground truth".to_string(), p)));
-        inputs.extend(s.calibration.map(|p| ("calibration".to_string(), p)));
-    }
+    let mut inputs: Vec<(String, PathBuf)> = (0..ds.len()).filter_map(|i| ds.files(i)).flat_map(|s| s.inputs()).map(|(what, p)| (what.to_string(), p)).collect();
     inputs.extend(checkpoint.map(|p| ("--checkpoint".to_string(), p.to_path_buf())));
     inputs
 }

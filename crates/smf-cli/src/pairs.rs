@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Image extensions the readers decode.
-pub const IMAGE_EXTS: [&str; 3] = ["png", "jpg", "jpeg"];
+pub use smf_data::folder::IMAGE_EXTS;
 
 /// `training` or `testing` (KITTI, MiddEval3, ETH3D).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -74,24 +74,7 @@ pub fn single(left: &Path, right: &Path, gt: Option<&Path>, calib: Option<&Path>
 /// The image files of `dir`, sorted. An entry named like an image that is not a file (a
 /// dangling symlink, a folder) is an error naming it, not a pair silently left out.
 fn images_in(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut files = vec![];
-    for entry in std::fs::read_dir(dir).with_context(|| format!("reading folder {}", dir.display()))? {
-        let p = entry.with_context(|| format!("reading folder {}", dir.display()))?.path();
-        if check_image_ext("", &p).is_err() {
-            continue;
-        }
-        if !p.is_file() {
-            let why = match std::fs::read_link(&p) {
-                Ok(target) if !p.exists() => format!("a dangling symlink (its target {} does not exist)", target.display()),
-                _ if p.is_dir() => "a folder, not an image file".to_string(),
-                _ => "not a readable file".to_string(),
-            };
-            bail!("{}: {why}; remove or fix it (every image in the folder is one view of a pair)", p.display());
-        }
-        files.push(p);
-    }
-    files.sort();
-    Ok(files)
+    Ok(smf_data::dataset::files_with_ext(dir, &IMAGE_EXTS)?)
 }
 
 /// Two folders holding the left and right views under the same file names; `calib` (one

@@ -78,7 +78,26 @@ fn maps(c: &StereoCalibration, alpha: Option<f64>) -> Result<Maps> {
         "rectified rig: f={:.3} px, principal point ({:.3}, {:.3}), baseline {:.6} (the calibration's unit); valid left {:?}, right {:?}",
         r.p1[0][0], r.p1[0][2], r.p1[1][2], r.baseline(), r.roi1, r.roi2
     );
+    check_view(c, "left", &r.roi1, &left)?;
+    check_view(c, "right", &r.roi2, &right)?;
     Ok(Maps { rect: Some(r), left: Some(left), right: Some(right) })
+}
+
+/// The least share of a rectified view that must come from its image.
+const MIN_VALID_SHARE: f64 = 0.5;
+
+/// Refuse a rectification whose `view` shows little of its image: an empty valid region, or
+/// fewer than half of its pixels read from the image (the rest would be black).
+fn check_view(c: &StereoCalibration, view: &str, roi: &rectify::Roi, map: &RectifyMap) -> Result<()> {
+    let share = map.valid_share(c.width, c.height);
+    let why = if roi.width <= 0 || roi.height <= 0 {
+        format!("its valid region is empty ({}x{})", roi.width.max(0), roi.height.max(0))
+    } else if share < MIN_VALID_SHARE {
+        format!("only {:.1} % of its pixels come from the image (at least {:.0} % must)", share * 100.0, MIN_VALID_SHARE * 100.0)
+    } else {
+        return Ok(());
+    };
+    bail!("{}: the rectified {view} view would be mostly black: {why}; the calibration's distortion or rotation (D, R) turns the view away from the image: check the file (and that it is this rig's)", c.source)
 }
 
 /// How the pairs are laid out: one pair, or folders with every `val_every`-th pair held back.
@@ -123,6 +142,30 @@ fn check_outputs(a: &RectifyArgs, ds: &dyn Dataset, layout: Layout) -> Result<()
     let mut outputs = vec![("--out-dir".to_string(), a.out_dir.join("calib.txt"))];
     outputs.extend(files.iter().enumerate().flat_map(|(i, s)| <[PathBuf; 2]>::from(targets(&a.out_dir, layout, i, s)).map(|p| ("--out-dir".to_string(), p))));
     crate::outputs::check_distinct(&inputs, &outputs)
+}
+
+/// Refuse an `--out-dir` whose view folders hold images this run does not write (an earlier run
+/// with another split or other pairs): they would join the training or validation set.
+fn check_no_stale(a: &RectifyArgs, ds: &dyn Dataset, layout: Layout) -> Result<()> {
+    if layout.single {
+        return Ok(());
+    }
+    let ours: std::collections::HashSet<PathBuf> = (0..ds.len()).filter_map(|i| ds.files(i).map(|s| (i, s))).flat_map(|(i, s)| <[PathBuf; 2]>::from(targets(&a.out_dir, layout, i, s))).collect();
+    let folders = ["left", "right", "val/left", "val/right"].map(|f| a.out_dir.join(f));
+    let mut stale = Vec::new();
+    for dir in folders.iter().filter(|d| d.is_dir()) {
+        let images = smf_data::dataset::files_with_ext(dir, &pairs::IMAGE_EXTS)?;
+        stale.extend(images.into_iter().filter(|p| !ours.contains(p)));
+    }
+    if let Some(first) = stale.first() {
+        bail!(
+            "--out-dir {}: {} image(s) there are not this run's (first: {}; left by an earlier run with another --val-every or other pairs) and would join its training or validation set; remove them, or rectify into an empty --out-dir",
+            a.out_dir.display(),
+            stale.len(),
+            first.display()
+        );
+    }
+    Ok(())
 }
 
 fn read_view(c: &StereoCalibration, flag: &str, path: &Path) -> Result<Image> {
@@ -177,11 +220,12 @@ pub fn run(a: RectifyArgs) -> Result<()> {
     let layout = Layout { single, val_every: a.val_every, pairs: ds.len() };
     if let Some(n) = a.val_every.filter(|&n| (ds.len() as u64) < n) {
         match layout.held() {
-            0 => eprintln!("note: --val-every {n} with one pair: nothing is held back ({} is not written)", a.out_dir.join("val").display()),
+            0 => bail!("--val-every {n} with one pair holds nothing back (the pair cannot be both trained on and held back): rectify two or more pairs, or leave out --val-every"),
             _ => eprintln!("note: --val-every {n} with only {} pairs would hold none back: the last pair goes to {} instead", ds.len(), a.out_dir.join("val").display()),
         }
     }
     check_outputs(&a, ds.as_ref(), layout)?;
+    check_no_stale(&a, ds.as_ref(), layout)?;
     if let Some(first) = ds.files(0) {
         // the size check before the maps, which are as large as the calibration says
         read_view(&calib, "left", &first.left).with_context(|| format!("pair 1/{} ({})", ds.len(), first.name))?;

@@ -100,13 +100,33 @@ fn modified(p: &Path) -> Option<std::time::SystemTime> {
     std::fs::metadata(p).and_then(|m| m.modified()).ok()
 }
 
-/// A map is up to date when it is newer than its two images and, in a checkout, than
-/// `scripts/sgbm.py` (the script this binary embeds).
+/// The block size the script runs with (its `--block` default; jobs never set it).
+const BLOCK: u64 = 5;
+
+/// Where the script records what made a map: `<map>.json`.
+fn stamp_path(out: &Path) -> PathBuf {
+    let mut name = out.file_name().unwrap_or_default().to_os_string();
+    name.push(".json");
+    out.with_file_name(name)
+}
+
+/// Whether the map's record says it was made with the job's range, the block size and the
+/// script this binary embeds (its SHA-256).
+fn stamp_matches(j: &Job) -> bool {
+    use sha2::Digest;
+    let Some(v) = std::fs::read_to_string(stamp_path(&j.out)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) else { return false };
+    let sha: String = sha2::Sha256::digest(SCRIPT.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+    v["max_disp"].as_f64() == Some(j.max_disp) && v["block"].as_u64() == Some(BLOCK) && v["script_sha256"].as_str() == Some(sha.as_str())
+}
+
+/// A map is up to date when it is newer than its two images and its record (`<map>.json`, written
+/// by the script) names every other parameter of the map as the job's: the search range, the
+/// block size and the script (a map made at another `max_disp`, or by another version of the
+/// script, is stale).
 pub fn up_to_date(j: &Job) -> bool {
     let Some(made) = modified(&j.out) else { return false };
-    let script = smf_core::workspace_root().join("scripts/sgbm.py");
     let newer = |p: &Path| modified(p).is_some_and(|t| t <= made);
-    newer(&j.left) && newer(&j.right) && (!script.is_file() || newer(&script))
+    newer(&j.left) && newer(&j.right) && stamp_matches(j)
 }
 
 #[cfg(test)]
@@ -133,6 +153,14 @@ mod tests {
         let gt = scene.disparity.unwrap();
         let close = map.data.iter().zip(&gt.data).filter(|(m, g)| m.is_finite() && (*m - *g).abs() <= 1.0).count();
         assert!((map.width, map.height) == (160, 96) && close > map.data.len() / 3, "{close} of {} pixels within 1 px", map.data.len());
-        assert!(up_to_date(&Job { left: l, right: r, out, max_disp: 16.0 }));
+        let job = Job { left: l, right: r, out, max_disp: 16.0 };
+        assert!(up_to_date(&job));
+        // every parameter of the map is part of its freshness: another range makes it stale
+        assert!(!up_to_date(&Job { max_disp: 64.0, ..job.clone() }), "a map made at 16 px is stale for 64");
+        let record = stamp_path(&job.out);
+        std::fs::write(&record, std::fs::read_to_string(&record).unwrap().replace("\"script_sha256\": \"", "\"script_sha256\": \"0")).unwrap();
+        assert!(!up_to_date(&job), "a map of another version of the script is stale");
+        std::fs::remove_file(&record).unwrap();
+        assert!(!up_to_date(&job), "a map without its record is stale");
     }
 }

@@ -116,12 +116,36 @@ fn check_step_memory(cfg: &TrainConfig) -> Result<()> {
     Ok(())
 }
 
+/// Refuse a worker count this machine cannot run, before anything starts: none, or more workers
+/// than it has GPUs (CUDA) or CPU cores (each worker needs one at least).
+fn check_nproc(args: &TrainArgs) -> Result<()> {
+    if args.nproc == 0 {
+        bail!("--nproc 0: training needs at least one worker (1, the default, runs without data parallelism)");
+    }
+    if args.nproc == 1 {
+        return Ok(());
+    }
+    let cfg = TrainConfig::load(args.config.as_deref())?;
+    let device = match &args.device {
+        Some(d) => d.parse::<smf_core::DeviceSpec>()?.resolve()?,
+        None => cfg.device.resolve()?,
+    };
+    let (have, what) = if device.is_cuda() { (tch::Cuda::device_count() as usize, "GPUs") } else { (std::thread::available_parallelism().map_or(1, usize::from), "CPU cores") };
+    if args.nproc > have {
+        bail!("--nproc {}: more workers than the {have} {what} of this machine (device {device:?}); use at most --nproc {have}", args.nproc);
+    }
+    Ok(())
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     if args.print_defaults {
         print!("{}", TrainConfig::paper_defaults()?.to_toml()?);
         return Ok(());
     }
     let worker = std::env::var_os("WORLD_SIZE").is_some();
+    if !worker {
+        check_nproc(&args)?;
+    }
     if args.nproc > 1 && !args.print_config && !worker {
         // the teacher step once, here, not in every worker
         crate::teacher::before_training(&TrainConfig::load(args.config.as_deref())?)?;

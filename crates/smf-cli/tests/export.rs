@@ -2,8 +2,9 @@
 //! network reproduces `smf infer` under `torch.jit.load` in the `.venv` (checked by `smf export`
 //! itself on the default photo-textured synthetic scene, then here on a real Motorcycle crop), and
 //! its ONNX conversion, checked by `smf export` on that real crop (`--check-left/--check-right`),
-//! reproduces it under onnxruntime. An export that departs from `smf infer` is refused with both
-//! numbers and leaves no file; bad sizes, check pairs and outputs are clear errors. The README's
+//! reproduces it under onnxruntime within 0.05 px at every pixel, or is refused naming the op
+//! that departs. An export that departs from `smf infer` is refused with both numbers and leaves
+//! no file; bad sizes, check pairs and outputs are clear errors. The README's
 //! TorchScript and ONNX snippets run as written on the exported files.
 
 mod common;
@@ -66,20 +67,25 @@ fn the_torchscript_and_onnx_exports_reproduce_smf_infer_on_motorcycle() {
 
     let onnx = p.dir.join("m.onnx");
     let pair = ["--check-left", s(&p.left), "--check-right", s(&p.right)];
-    let (_, stderr) = ok(&[&["export", "--format", "onnx", "--out", s(&onnx)][..], &size, &pair, &net].concat());
+    let o = smf(&[&["export", "--format", "onnx", "--out", s(&onnx)][..], &size, &pair, &net].concat());
+    let stderr = common::stderr(&o);
     // what smf export measured on the real crop: every float op against libtorch on the same integer
     // hypotheses, and no hypothesis that rounding cannot explain
     let r = fields(&stderr, "onnx opset=18");
     assert!(num(&r, "same_hypotheses_err") <= 0.05 && r["unexplained"] == "0", "{r:?}");
+    no_leftovers(&p.dir);
+    if !o.status.success() {
+        // a CPU whose rounding moves a cascade hypothesis on this crop: refused, naming the op, and
+        // no file kept (README, Deploy); the snippets below then cannot run
+        assert!(num(&r, "max_abs_err") > 0.05 && !r["hypotheses_differ"].starts_with("0/"), "refused within the bound: {stderr}");
+        assert!(stderr.contains("Cast to int64") && stderr.contains("m.onnx not written") && !onnx.exists(), "{stderr}");
+        return;
+    }
+    // kept: onnxruntime reproduces `smf infer` within the bound at every pixel
     let m = check(&onnx, &p, &reference);
     assert_eq!(m["runtime"], "onnxruntime");
     assert_eq!(num(&m, "max_abs_err"), num(&r, "max_abs_err"), "{m:?} {r:?}");
-    // on this crop no hypothesis lies within onnxruntime's rounding of an integer on the CPUs we
-    // ran (a stated exception, not a bound: README, Deploy)
-    if r["hypotheses_differ"].starts_with("0/") {
-        assert!(num(&m, "max_abs_err") <= 0.05, "{m:?}");
-    }
-    no_leftovers(&p.dir);
+    assert!(num(&m, "max_abs_err") <= 0.05, "{m:?}");
 
     // the README's snippets, verbatim, on files named as there (left.png / right.png: the crop)
     std::fs::copy(&ts, p.dir.join("smformer.pt")).unwrap();

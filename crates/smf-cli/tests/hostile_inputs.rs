@@ -72,7 +72,7 @@ fn hostile(name: &str, dir: &Path, script: &str, needles: &[&str]) {
     for (p, bytes) in &before {
         assert_eq!(after.get(p), Some(bytes), "{name}: {} was modified or removed", p.display());
     }
-    let temps: Vec<_> = after.keys().filter(|p| p.to_string_lossy().contains(".tmp-")).collect();
+    let temps: Vec<_> = after.keys().filter(|p| p.to_string_lossy().contains(".tmp-") || p.to_string_lossy().contains(".smf-export")).collect();
     assert!(temps.is_empty(), "{name}: temp files left: {temps:?}");
 }
 
@@ -489,12 +489,10 @@ fn torch_save(out: &Path, code: &str) {
 }
 
 /// Errors from libtorch reach the user as their first line, without the C++ stack trace
-/// ("Exception raised from ...", "frame #N"): a write into a missing folder, a negative stride.
+/// ("Exception raised from ...", "frame #N"): a negative stride, a tensor too large to allocate.
 #[test]
 fn libtorch_errors_reach_the_user_without_the_cpp_stack_trace() {
     let d = case_dir("cpp_trace");
-    let export = "$SMF export --format torchscript --height 64 --width 64 --out missing/m.pt --device cpu --random-weights";
-    hostile("export into a missing folder", &d, export, &["missing"]);
     torch_save(
         &d,
         "import collections, torch\n\
@@ -527,4 +525,184 @@ fn a_state_dict_under_another_key_is_found_with_state_dict_key() {
     for (k, t) in a.tensors() {
         assert!(t.equal(b.get(k).unwrap()), "{k} differs");
     }
+}
+
+// --- the findings of issue 38's hostile probe, each under the general rule that fixes it ---
+
+/// A `pairs/` folder of one rig pair (`left/0000.png`, `right/0000.png`) in `d`.
+fn pair_folder(d: &Path, name: &str) -> PathBuf {
+    let root = d.join(name);
+    for (view, src) in [("left", "left.png"), ("right", "right.png")] {
+        std::fs::create_dir_all(root.join(view)).unwrap();
+        std::fs::copy(d.join(src), root.join(view).join("0000.png")).unwrap();
+    }
+    root
+}
+
+/// A tiny config extending the main job that fine-tunes on `pairs/` with `extra` (TOML) after.
+fn rig_config(extra: &str) -> String {
+    format!("extends = \"default\"\nmodel = \"tiny\"\ninit = \"\"\nthreads = 1\n[finetune.data]\nkind = \"folder\"\nroot = \"pairs\"\n{extra}\n")
+}
+
+/// No command writes over a file it did not create for this run: a classical map's suffix that is
+/// an image extension (it would write PFM data over the left images) is refused, as is an
+/// `smf infer --out` that is one of the pair's `--fill-with` / `--hints` maps.
+#[test]
+fn a_suffix_or_an_output_that_would_land_on_an_input_is_refused() {
+    let d = case_dir("suffix");
+    pair_folder(&d, "pairs");
+    pair_folder(&d, "val");
+    std::fs::write(d.join("teacher_png.toml"), rig_config("[finetune.teacher]\nsuffix = \".png\"\nmax_disp = 32\n[eval]\nenabled = false")).unwrap();
+    hostile("teacher suffix .png", &d, "$SMF teacher --config teacher_png.toml", &["finetune.teacher.suffix = \".png\"", "ending in .pfm"]);
+    let fill = "[finetune.teacher]\nenabled = false\n[finetune.self_training]\nenabled = false\n[eval]\nname = \"v\"\nlabel_free = true\nreference = { enabled = false, method = \"none\", suffix = \"\" }\nfill_occlusions = true\narbitrate = false\nfill_with = \".png\"\n[eval.data]\nkind = \"folder\"\nroot = \"val\"";
+    std::fs::write(d.join("fill_png.toml"), rig_config(fill)).unwrap();
+    hostile("fill_with .png", &d, "$SMF teacher --config fill_png.toml", &["eval.fill_with = \".png\"", "ending in .pfm"]);
+    std::fs::copy(d.join("gt.pfm"), d.join("left.sgbm.pfm")).unwrap();
+    for flag in ["--fill-occlusions --fill-with", "--hints"] {
+        let run = infer(&format!("--out left.sgbm.pfm {flag} .sgbm.pfm"));
+        hostile(&format!("--out = the {flag} map"), &d, &run, &["--out left.sgbm.pfm", "would overwrite an input", "map", "left.sgbm.pfm"]);
+    }
+    // a suffix that names a folder is called one
+    std::fs::create_dir_all(d.join("left.dir.pfm")).unwrap();
+    hostile("a suffix naming a folder", &d, &infer("--out o.pfm --fill-occlusions --fill-with .dir.pfm"), &["left.dir.pfm", "is a folder"]);
+}
+
+/// A new run into a folder that holds a run of another config is refused, naming what differs,
+/// `--resume` and a free folder; a config that extends another gets its own run folder.
+#[test]
+fn a_run_folder_holding_another_run_is_refused_and_an_extending_config_gets_its_own() {
+    let d = scratch().join("hostile/another_run");
+    std::fs::create_dir_all(&d).unwrap();
+    train_to_end(&d, &short_config(1, 1, [64, 128]));
+    std::fs::write(d.join("other.toml"), short_config(2, 1, [64, 128])).unwrap();
+    let run = "$SMF train --config other.toml --out-dir run --device cpu --quiet";
+    hostile("another config into the run folder", &d, run, &["run", "holds another run", "pretrain.steps: 1 -> 2", "--resume", "--out-dir", "run-2"]);
+    // extending the main job without out_dir: runs/<stem> beside the file, not runs/default
+    let (out, _) = ok(&["train", "--config", s(&d.join("other.toml")), "--print-config"]);
+    let want = format!("out_dir = \"{}\"", d.join("runs/other").display());
+    assert!(out.contains(&want), "{want} not in:\n{out}");
+}
+
+/// Every temp file is removed on any failure, and an export makes the folders of --out as infer
+/// does: on a full disk (a file-size limit) the export is refused before libtorch writes (whose
+/// writer aborts the process on a failed write), its temp folder gone.
+#[test]
+fn export_on_a_full_disk_fails_cleanly_and_export_creates_the_folders_of_out() {
+    let d = case_dir("export_disk");
+    std::fs::create_dir_all(d.join("full")).unwrap();
+    let export = "$SMF export --format torchscript --height 64 --width 64 --device cpu --random-weights";
+    hostile("export on a full disk", &d, &format!("trap '' XFSZ; ulimit -f 64; {export} --out full/a.pt"), &["--out full/a.pt", "free some space"]);
+    assert_eq!(std::fs::read_dir(d.join("full")).unwrap().count(), 0, "the export left files behind");
+    ok(&["export", "--format", "torchscript", "--height", "64", "--width", "64", "--device", "cpu", "--random-weights", "--out", s(&d.join("nodir/sub/a.pt"))]);
+    assert!(d.join("nodir/sub/a.pt").is_file());
+    assert_eq!(std::fs::read_dir(d.join("nodir/sub")).unwrap().count(), 1, "only the export in its folder");
+}
+
+/// Every map a user gives is validated before it is used: an aid (--fill-with) or hint map with
+/// values at or beyond the image width (500 px on a 189 px pair, 1e30) is refused naming it, in
+/// `smf infer` and `smf eval`; values above --max-disp are clamped with a warning counting them,
+/// and the output stays within --max-disp; a guidance width that underflows is refused.
+#[test]
+fn aid_and_hint_maps_are_validated_and_the_output_keeps_to_max_disp() {
+    let d = case_dir("aid_maps");
+    let (w, h) = (small_pair().crop.width, small_pair().crop.height);
+    write_map(&d.join("left.wide.pfm"), w, h, |i| if i % 3 == 0 { 500.0 } else { 10.0 });
+    write_map(&d.join("left.huge.pfm"), w, h, |_| 1e30);
+    write_map(&d.join("left.far.pfm"), w, h, |_| 100.0);
+    let fill = |suffix: &str| format!("--out o.pfm --fill-occlusions --fill-with {suffix}");
+    hostile("--fill-with beyond the width", &d, &infer(&fill(".wide.pfm")), &["--fill-with .wide.pfm", "left.wide.pfm", &format!("at least the {w} px image width"), "max 500 px"]);
+    hostile("--fill-with 1e30 --arbitrate", &d, &infer(&format!("{} --arbitrate", fill(".huge.pfm"))), &["left.huge.pfm", "image width"]);
+    hostile("--hints 1e30", &d, &infer("--out o.pfm --hints .huge.pfm"), &["--hints .huge.pfm", "left.huge.pfm", "image width"]);
+    hostile("--guidance-c 1e-30", &d, &infer("--out o.pfm --hints .far.pfm --guidance-c 1e-30"), &["--guidance-c", "guidance.c", "1e-30"]);
+    std::fs::create_dir_all(d.join("scene")).unwrap();
+    for (src, dst) in [("left.png", "im0.png"), ("right.png", "im1.png"), ("gt.pfm", "disp0GT.pfm"), ("calib.txt", "calib.txt"), ("left.huge.pfm", "im0.huge.pfm")] {
+        std::fs::copy(d.join(src), d.join("scene").join(dst)).unwrap();
+    }
+    let eval = "$SMF eval --dataset middlebury --root scene --device cpu --random-weights --max-disp 64 --fill-occlusions --fill-with .huge.pfm";
+    hostile("eval --fill-with 1e30", &d, eval, &["--fill-with .huge.pfm", "im0.huge.pfm", "image width"]);
+    // within the width but above --max-disp: clamped, said, and so is the output
+    let (_, err) = ok(&["infer", "--left", s(&d.join("left.png")), "--right", s(&d.join("right.png")), "--out", s(&d.join("o.pfm")), "--device", "cpu", "--random-weights", "--max-disp", "64", "--fill-occlusions", "--fill-with", ".far.pfm"]);
+    assert!(err.contains(&format!("{} of {} pixels above --max-disp 64 clamped to it", w * h, w * h)), "{err}");
+    let out = read_disparity(d.join("o.pfm")).unwrap();
+    let top = out.data.iter().zip(&out.valid).filter(|(_, v)| **v).map(|(x, _)| *x).fold(0.0f32, f32::max);
+    assert!(top <= 64.0, "the filled output reaches {top} px beyond --max-disp 64");
+}
+
+/// Calibration must match the image: a calib.txt stating another image size is refused, and a
+/// doffs that leaves no pixel a depth (all d + doffs <= 0) is refused instead of an empty PLY.
+#[test]
+fn a_calibration_of_another_size_or_a_doffs_leaving_no_depth_is_refused() {
+    let d = case_dir("calib_fit");
+    let good = std::fs::read_to_string(d.join("calib.txt")).unwrap();
+    let with = |key: &str, value: &str| good.lines().map(|l| if l.starts_with(&format!("{key}=")) { format!("{key}={value}") } else { l.to_string() }).collect::<Vec<_>>().join("\n");
+    std::fs::write(d.join("big.txt"), with("width", "741").replace("height=128", "height=500")).unwrap();
+    std::fs::write(d.join("neg_doffs.txt"), with("doffs", "-100")).unwrap();
+    let (w, h) = (small_pair().crop.width, small_pair().crop.height);
+    hostile("calib of another size", &d, &infer("--out o.pfm --depth z.pfm --calib big.txt"), &["--calib big.txt", "741x500", &format!("{w}x{h}")]);
+    hostile("doffs -100", &d, &infer("--out o.pfm --depth z.pfm --calib neg_doffs.txt --max-disp 64"), &["doffs -100", "no pixel with a depth"]);
+}
+
+/// Every count is checked against what it counts: `--nproc 0` and more workers than cores are
+/// refused at once (before any config is read twice or a worker starts).
+#[test]
+fn nproc_zero_or_beyond_the_cores_is_refused_up_front() {
+    let d = case_dir("nproc");
+    std::fs::write(d.join("short.toml"), short_config(1, 1, [64, 128])).unwrap();
+    let run = |n: &str| format!("$SMF train --config short.toml --out-dir run --device cpu --quiet --nproc {n}");
+    hostile("--nproc 0", &d, &run("0"), &["--nproc 0", "at least one worker"]);
+    let t0 = std::time::Instant::now();
+    hostile("--nproc 1000", &d, &run("1000"), &["--nproc 1000", "CPU cores", "use at most --nproc"]);
+    assert!(t0.elapsed().as_secs() < 10, "--nproc 1000 took {:?} to be refused", t0.elapsed());
+    assert!(!d.join("run").exists(), "a refused run created its folder");
+}
+
+/// A dataset's folder is what it counts: a dangling symlink in a training folder dataset is an
+/// error naming it (never "trains on 1 of 2"), and `left/` without `right/` names the missing folder.
+#[test]
+fn a_training_folder_with_a_dangling_symlink_or_no_right_folder_is_named() {
+    let d = case_dir("train_folder");
+    let pairs = pair_folder(&d, "pairs");
+    std::os::unix::fs::symlink(d.join("gone.png"), pairs.join("left/0001.png")).unwrap();
+    std::fs::copy(d.join("right.png"), pairs.join("right/0001.png")).unwrap();
+    std::fs::write(d.join("rig.toml"), rig_config("[eval]\nenabled = false")).unwrap();
+    hostile("dangling symlink in a training folder", &d, "$SMF train --config rig.toml --device cpu --quiet", &["pairs/left/0001.png", "a dangling symlink", "gone.png"]);
+    assert!(!d.join("runs").exists(), "a refused run created its folder");
+    std::fs::create_dir_all(d.join("half/left")).unwrap();
+    std::fs::copy(d.join("left.png"), d.join("half/left/0000.png")).unwrap();
+    hostile("left/ without right/", &d, "$SMF infer --dataset folder --root half --out o --device cpu --random-weights", &["half/right", "no such folder", "left/ and right/"]);
+}
+
+/// Every geometric output is checked before exit 0: a distortion of k1 = 1e6 or an R that turns
+/// the cameras apart (a rotation vector of 3 rad) would rectify to black views and is refused
+/// naming why. Every count is checked: `--val-every` over one pair holds nothing back and is
+/// refused; images of an earlier run with another split in the same --out-dir are refused.
+#[test]
+fn rectification_to_black_a_split_of_one_and_stale_split_files_are_refused() {
+    let d = case_dir("rectify_geometry");
+    let (w, h) = (small_pair().crop.width, small_pair().crop.height);
+    let identity = opencv_rig(w, h, "1, 0, 0, 0, 1, 0, 0, 0, 1");
+    std::fs::write(d.join("k1.yml"), identity.replacen("data: [ 0., 0., 0., 0., 0. ]", "data: [ 1e6, 0., 0., 0., 0. ]", 1)).unwrap();
+    let turned = identity.replace("R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1, 0, 0, 0, 1, 0, 0, 0, 1 ]", "R: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., 3., 0. ]");
+    assert_ne!(turned, identity, "the fixture's R block");
+    std::fs::write(d.join("turned.yml"), turned).unwrap();
+    for name in ["k1.yml", "turned.yml"] {
+        hostile(name, &d, &format!("$SMF rectify --calib {name} --left left.png --right right.png --out-dir rect"), &[name, "would be mostly black"]);
+    }
+    assert!(!d.join("rect").exists(), "a refused rectification wrote its folder");
+    std::fs::write(d.join("rig.yml"), &identity).unwrap();
+    for (dir, view) in [("L", "left.png"), ("R", "right.png")] {
+        std::fs::create_dir_all(d.join(dir)).unwrap();
+        for name in ["a.png", "b.png", "c.png", "d.png"] {
+            std::fs::copy(d.join(view), d.join(dir).join(name)).unwrap();
+        }
+    }
+    let rectify = |l: &str, r: &str, every: u64| format!("$SMF rectify --calib rig.yml --left {l} --right {r} --out-dir rect --val-every {every}");
+    hostile("--val-every over one pair", &d, &rectify("L/a.png", "R/a.png", 2).replace("L/a.png", "'L/a*.png'").replace("R/a.png", "'R/a*.png'"), &["--val-every 2 with one pair holds nothing back", "leave out --val-every"]);
+    let o = Command::new("sh").arg("-c").arg(rectify("L", "R", 2)).current_dir(&d).env("SMF", BIN).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(d.join("rect/val/left/b.png").is_file() && d.join("rect/left/c.png").is_file());
+    // the same split again rewrites its own files; another one would leave b.png in val/ and c.png in both
+    let o = Command::new("sh").arg("-c").arg(rectify("L", "R", 2)).current_dir(&d).env("SMF", BIN).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    hostile("another split into the same --out-dir", &d, &rectify("L", "R", 3), &["--out-dir rect", "not this run's", "another --val-every", "an empty --out-dir"]);
 }

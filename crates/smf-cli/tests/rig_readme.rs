@@ -5,7 +5,9 @@
 //! nothing else changed), and the README's five commands run verbatim in that folder with the `smf`
 //! binary. Every output is checked: the split, the teacher maps and the range they were computed
 //! with, the run folder, the label-free scores, and the disparity, confidence and depth of every
-//! pair against the plane's known disparity and depth.
+//! pair against the plane's known disparity and depth. The README's `smf range` block runs after
+//! step 1 and its one-pair "Rectifying your own rig" block at the end, both as written in the same
+//! folder.
 
 mod common;
 
@@ -140,6 +142,13 @@ fn the_readme_rig_commands_run_as_written_outside_the_checkout() {
     assert!(rect.join("val/right/0010.png").is_file());
     let calib = Calibration::read(rect.join("calib.txt")).unwrap();
 
+    // the README's `smf range` block on the rectified pairs
+    let range_cmds = commands(&code_block(&readme_section("The disparity range, measured"), "sh"));
+    assert_eq!(range_cmds.len(), 1, "{range_cmds:?}");
+    let (out, _) = run_in(&rig, &range_cmds[0][1..]);
+    let measured: f64 = out.trim().parse().unwrap_or_else(|_| panic!("smf range printed {out:?}"));
+    assert!(measured >= d0 && measured <= 64.0, "smf range: {measured} px for a plane at {d0:.2} px");
+
     // 2. the teacher, its range measured (max_disp = "auto"): every map, close to the plane's disparity
     let (_, err) = run_in(&rig, &cmds[1][1..]);
     let line = err.lines().find(|l| l.starts_with("teacher: [finetune] max_disp = \"auto\" is ")).unwrap_or_else(|| panic!("no range line:\n{err}"));
@@ -199,6 +208,19 @@ fn the_readme_rig_commands_run_as_written_outside_the_checkout() {
         println!("{name}: disparity {d:.3} (plane {d0:.3}), depth {z:.4} (plane {z0})");
         assert!((z - z0).abs() < 0.03 * z0, "{name}: depth {z} vs the plane's {z0}");
     }
+
+    // the README's one-pair block of "Rectifying your own rig" (raw/left.png, raw/right.png: the first pair)
+    for view in ["left", "right"] {
+        std::fs::copy(rig.join(format!("raw/{view}/0001.png")), rig.join(format!("raw/{view}.png"))).unwrap();
+    }
+    let one = commands(&code_block(&readme_section("Rectifying your own rig"), "sh"));
+    assert_eq!(one.iter().map(|c| c[1].as_str()).collect::<Vec<_>>(), ["rectify", "infer"], "{one:?}");
+    for c in &one {
+        run_in(&rig, &c[1..]);
+    }
+    let d = median(read_disparity(rect.join("disp.pfm")).unwrap().data);
+    let z = median(read_disparity(rect.join("depth.pfm")).unwrap().data);
+    assert!((d - d0).abs() < 0.03 * d0 && (z - z0).abs() < 0.03 * z0, "one pair: disparity {d} (plane {d0}), depth {z} (plane {z0})");
 }
 
 /// A Python without OpenCV is named, with the command that installs what it lacks; `smf train`

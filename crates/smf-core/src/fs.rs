@@ -93,6 +93,19 @@ pub fn atomic_write_stream(path: &Path, write: impl FnOnce(&mut dyn Write) -> st
     publish(&tmp, path, result)
 }
 
+/// One spelling per file, for "is this output one of the inputs": absolute, with the folder
+/// resolved where it exists (symlinks, `..`), so two paths naming one file compare equal.
+pub fn same_file_key(p: &Path) -> PathBuf {
+    if let Ok(c) = p.canonicalize() {
+        return c;
+    }
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    match (abs.parent().and_then(|d| d.canonicalize().ok()), abs.file_name()) {
+        (Some(dir), Some(name)) => dir.join(name),
+        _ => abs,
+    }
+}
+
 /// Atomically write `bytes` to `path`.
 pub fn atomic_write(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     atomic_write_stream(path.as_ref(), |w| w.write_all(bytes))

@@ -196,9 +196,11 @@ impl Exactness {
 
 /// The guide's colours in the fast path's layout, padded by `r` replicated pixels on every side.
 enum Colours {
-    /// 8-bit levels (every value an integer in 0…255, as an 8-bit image gives): the weight of a
-    /// squared distance `s` is `table[s]`, the reference's `exp(sqrt(s) · (−1/σ_c))` for each `s`.
-    Levels { rgb: Vec<[i32; 3]>, table: Vec<f32> },
+    /// 8-bit levels (every value an integer in 0…255, as an 8-bit image gives), one plane per
+    /// channel: the weight of a squared distance `s` is `table[s]`, the reference's float32
+    /// `exp(sqrt(s) · (−1/σ_c))` (float32, not fixed point: half the table's cache footprint), at
+    /// least the fixed point's resolution up to `s = exact_up_to` (the weights fall with `s`).
+    Levels { planes: [Vec<i32>; 3], table: Vec<f32>, exact_up_to: i32 },
     /// Any other values: the reference's formula on each pair.
     Floats(Vec<[f32; 3]>),
 }
@@ -221,87 +223,110 @@ fn padded<T>(w: usize, h: usize, r: usize, f: impl Fn(usize, usize) -> T) -> Vec
     (0..h + 2 * r).flat_map(|y| (0..w + 2 * r).map(move |x| (x, y))).map(|(x, y)| f(clamp(x, w), clamp(y, h))).collect()
 }
 
+impl Exactness {
+    /// A float32 weight in fixed point, `None` below the resolution (or not a number).
+    fn fixed(&self, w: f32) -> Option<u64> {
+        (w >= self.min_weight).then(|| (w * self.factor) as u64)
+    }
+}
+
 impl<'a> Guide<'a> {
     fn new(p: &'a Plane<'a>, wm: &WeightedMedian) -> Self {
         let (r, w, h) = (wm.radius as usize, p.w, p.h);
         let scale = -1.0 / wm.sigma_colour as f32;
+        let exact = Exactness::new((2 * r + 1) * (2 * r + 1));
         let keys = padded(w, h, r, |x, y| key(p.disp[y * w + x]));
         let rgb = |x: usize, y: usize| -> [f32; 3] { p.rgb[3 * (y * w + x)..][..3].try_into().expect("3 channels") };
         let levels = p.rgb.iter().all(|v| (0.0..=255.0).contains(v) && v.fract() == 0.0);
         let colours = if levels {
-            let table = (0..=3 * 255 * 255).map(|s| ((s as f32).sqrt() * scale).exp()).collect();
-            Colours::Levels { rgb: padded(w, h, r, |x, y| rgb(x, y).map(|v| v as i32)), table }
+            let table: Vec<f32> = (0..=3 * 255 * 255).map(|s| ((s as f32).sqrt() * scale).exp()).collect();
+            let exact_up_to = table.iter().take_while(|&&w| exact.fixed(w).is_some()).count() as i32 - 1;
+            Colours::Levels { planes: [0, 1, 2].map(|c| padded(w, h, r, |x, y| rgb(x, y)[c] as i32)), table, exact_up_to }
         } else {
             Colours::Floats(padded(w, h, r, rgb))
         };
-        Self { plane: p, r, pw: w + 2 * r, keys, colours, scale, exact: Exactness::new((2 * r + 1) * (2 * r + 1)) }
+        Self { plane: p, r, pw: w + 2 * r, keys, colours, scale, exact }
     }
 
     /// The window of `(x, y)` in the reference's order (row-major): each neighbour's key and
-    /// float32 weight into `s`; whether every weight is at least the fixed point's resolution.
+    /// fixed-point weight into `s`; whether every weight is at least the fixed point's resolution.
     fn gather(&self, x: usize, y: usize, s: &mut Items) -> bool {
         let (side, centre) = (2 * self.r + 1, (y + self.r) * self.pw + x + self.r);
+        s.keys.clear();
+        s.weights.clear();
         let mut exact = true;
         for dy in 0..side {
             let row = (y + dy) * self.pw + x;
-            for dx in 0..side {
-                let (q, i) = (row + dx, dy * side + dx);
-                let wt = self.weight(centre, q);
-                exact &= wt >= self.exact.min_weight;
-                (s.keys[i], s.weights[i]) = (self.keys[q], (wt * self.exact.factor) as u64);
+            s.keys.extend_from_slice(&self.keys[row..row + side]);
+            match &self.colours {
+                Colours::Levels { planes: [r, g, b], table, exact_up_to } => {
+                    let (cr, cg, cb) = (r[centre], g[centre], b[centre]);
+                    let span = row..row + side;
+                    let mut far = 0;
+                    for ((&r, &g), &b) in r[span.clone()].iter().zip(&g[span.clone()]).zip(&b[span]) {
+                        let d = (r - cr).pow(2) + (g - cg).pow(2) + (b - cb).pow(2);
+                        far = far.max(d);
+                        s.weights.push((table[d as usize] * self.exact.factor) as u64);
+                    }
+                    exact &= far <= *exact_up_to;
+                }
+                Colours::Floats(rgb) => {
+                    let c = rgb[centre];
+                    for n in &rgb[row..row + side] {
+                        let w = self.exact.fixed((((n[0] - c[0]).powi(2) + (n[1] - c[1]).powi(2) + (n[2] - c[2]).powi(2)).sqrt() * self.scale).exp());
+                        exact &= w.is_some();
+                        s.weights.push(w.unwrap_or(0));
+                    }
+                }
             }
         }
         exact
     }
 
-    /// The reference's weight between padded pixels `c` and `q`.
-    fn weight(&self, c: usize, q: usize) -> f32 {
-        match &self.colours {
-            Colours::Levels { rgb, table } => {
-                let (a, b) = (rgb[c], rgb[q]);
-                table[((b[0] - a[0]).pow(2) + (b[1] - a[1]).pow(2) + (b[2] - a[2]).pow(2)) as usize]
-            }
-            Colours::Floats(rgb) => {
-                let (c, n) = (rgb[c], rgb[q]);
-                (((n[0] - c[0]).powi(2) + (n[1] - c[1]).powi(2) + (n[2] - c[2]).powi(2)).sqrt() * self.scale).exp()
-            }
-        }
-    }
-
     /// The weighted median at `(x, y)`: the exact one where it is the reference's ([`Exactness`]),
-    /// else the reference's routine.
+    /// else the reference's routine. The last answer of the row is tried first: where it is the
+    /// median again (smooth maps), one pass over the window settles the pixel.
     fn pixel(&self, x: usize, y: usize, wm: &WeightedMedian, s: &mut Scratch) -> f32 {
-        let n = s.items.keys.len();
         if self.gather(x, y, &mut s.items) {
             let total: u64 = s.items.weights.iter().sum();
-            let (k, cumulative) = select_fixed(&mut s.items, &mut s.spare, total.div_ceil(2), n);
+            let target = total.div_ceil(2);
+            let found = s.last.and_then(|k| at_pivot(&s.items, k, target).map(|c| (k, c)));
+            let (k, cumulative) = found.unwrap_or_else(|| select_fixed(&mut s.items, &mut s.spare, target));
             if self.exact.stands(total, cumulative) {
+                s.last = Some(k);
                 return from_key(k);
             }
         }
+        s.last = None;
         pixel(self.plane, x, y, wm, &mut s.window)
     }
 }
 
 /// Keys and exact weights of a window's items.
+#[derive(Default)]
 struct Items {
     keys: Vec<u32>,
     weights: Vec<u64>,
 }
 
-/// Per-thread buffers of the fast path: one window's items, a second set for the partition, and
-/// the reference's window.
+/// Per-thread buffers of the fast path: one window's items, a second set for the partition, the
+/// reference's window, and the last pixel's answer.
+#[derive(Default)]
 struct Scratch {
     items: Items,
     spare: Items,
     window: Vec<(f32, f32)>,
+    last: Option<u32>,
 }
 
-impl Scratch {
-    fn new(n: usize) -> Self {
-        let items = || Items { keys: vec![0; n], weights: vec![0; n] };
-        Self { items: items(), spare: items(), window: Vec::with_capacity(n) }
+/// `(W(<k), W(≤k))` of `items` when `k` is their weighted median at `target` (`W(<k) < target ≤ W(≤k)`).
+fn at_pivot(items: &Items, k: u32, target: u64) -> Option<(u64, u64)> {
+    let (mut lt, mut eq) = (0u64, 0u64);
+    for (&v, &w) in items.keys.iter().zip(&items.weights) {
+        lt += if v < k { w } else { 0 };
+        eq += if v == k { w } else { 0 };
     }
+    (lt < target && lt + eq >= target).then_some((lt, lt + eq))
 }
 
 /// Buckets per partition round of [`select_fixed`].
@@ -309,38 +334,40 @@ const BUCKETS: usize = 32;
 /// At most this many items are sorted directly.
 const SMALL: usize = 12;
 
-/// The smallest key of the first `n` items of `cur` (overwritten, as `next` is) whose cumulative
-/// weight in key order reaches `target` (> 0, at most their total), and the exact cumulative
-/// weights `(W(<k), W(≤k))`. Rounds of a [`BUCKETS`]-way partition by key range keep only the
-/// bucket where the cumulative crosses `target` (order-preserving; while the keys differ the
-/// smallest and the largest fall in different buckets, so each round shrinks the set), then a
-/// short insertion sort.
-fn select_fixed(cur: &mut Items, next: &mut Items, target: u64, mut n: usize) -> (u32, (u64, u64)) {
+/// The smallest key of `cur`'s items (overwritten, as `next` is) whose cumulative weight in key
+/// order reaches `target` (> 0, at most their total), and the exact cumulative weights
+/// `(W(<k), W(≤k))`. Rounds of a [`BUCKETS`]-way partition by key range keep only the bucket
+/// where the cumulative crosses `target` (order-preserving; while the keys differ the smallest
+/// and the largest fall in different buckets, so each round shrinks the set), then a short
+/// insertion sort.
+fn select_fixed(cur: &mut Items, next: &mut Items, target: u64) -> (u32, (u64, u64)) {
     let mut below = 0u64;
     loop {
-        let (k, w) = (&cur.keys[..n], &cur.weights[..n]);
-        if n <= SMALL {
-            return crossing_sorted(&mut cur.keys[..n], &mut cur.weights[..n], below, target);
+        if cur.keys.len() <= SMALL {
+            return crossing_sorted(&mut cur.keys, &mut cur.weights, below, target);
         }
-        let (lo, hi) = k.iter().fold((u32::MAX, 0), |(a, b), &v| (a.min(v), b.max(v)));
+        let (lo, hi) = cur.keys.iter().fold((u32::MAX, 0), |(a, b), &v| (a.min(v), b.max(v)));
         if lo == hi {
-            return (lo, (below, below + w.iter().sum::<u64>()));
+            return (lo, (below, below + cur.weights.iter().sum::<u64>()));
         }
         let mul = ((BUCKETS as u64) << 32) / (u64::from(hi - lo) + 1);
         let bucket = |v: u32| ((u64::from(v - lo) * mul) >> 32) as usize;
-        let mut hist = [0u64; BUCKETS];
-        k.iter().zip(w).for_each(|(&v, &wt)| hist[bucket(v)] += wt);
+        // four interleaved histograms: runs of one bucket do not wait on one counter
+        let mut hist = [[0u64; BUCKETS]; 4];
+        for (i, (&v, &w)) in cur.keys.iter().zip(&cur.weights).enumerate() {
+            hist[i % 4][bucket(v)] += w;
+        }
         let mut j = 0;
-        while below + hist[j] < target {
-            below += hist[j];
+        while below + hist.iter().map(|h| h[j]).sum::<u64>() < target {
+            below += hist.iter().map(|h| h[j]).sum::<u64>();
             j += 1;
         }
-        let mut m = 0;
-        for (&v, &wt) in k.iter().zip(w) {
-            (next.keys[m], next.weights[m]) = (v, wt);
-            m += usize::from(bucket(v) == j);
+        next.keys.clear();
+        next.weights.clear();
+        for (&v, &w) in cur.keys.iter().zip(&cur.weights).filter(|(&v, _)| bucket(v) == j) {
+            next.keys.push(v);
+            next.weights.push(w);
         }
-        n = m;
         std::mem::swap(cur, next);
     }
 }
@@ -377,11 +404,13 @@ fn fast_plane(p: &Plane, wm: &WeightedMedian) -> Vec<f32> {
         return out;
     }
     let guide = Guide::new(p, wm);
-    let n = ((2 * wm.radius + 1) * (2 * wm.radius + 1)) as usize;
     for_row_bands(&mut out, p.w, |y0, band| {
-        let mut s = Scratch::new(n);
-        for (i, v) in band.iter_mut().enumerate() {
-            *v = guide.pixel(i % p.w, y0 + i / p.w, wm, &mut s);
+        let mut s = Scratch::default();
+        for (i, row) in band.chunks_mut(p.w).enumerate() {
+            s.last = None;
+            for (x, v) in row.iter_mut().enumerate() {
+                *v = guide.pixel(x, y0 + i, wm, &mut s);
+            }
         }
     });
     out
@@ -513,8 +542,11 @@ mod tests {
             let k = k.unwrap().0;
             let lt: u64 = sorted.iter().filter(|e| e.0 < k).map(|e| e.1).sum();
             let le: u64 = sorted.iter().filter(|e| e.0 <= k).map(|e| e.1).sum();
-            let (mut cur, mut next_items) = (Items { keys: keys.clone(), weights: weights.clone() }, Items { keys: vec![0; n], weights: vec![0; n] });
-            assert_eq!(select_fixed(&mut cur, &mut next_items, target, n), (k, (lt, le)), "round {round}");
+            let mut cur = Items { keys: keys.clone(), weights: weights.clone() };
+            assert_eq!(at_pivot(&cur, k, target), Some((lt, le)), "round {round}");
+            let other = sorted.iter().map(|e| e.0).find(|&v| v != k);
+            assert!(other.is_none_or(|v| at_pivot(&cur, v, target).is_none()), "round {round}: only the median is at the pivot");
+            assert_eq!(select_fixed(&mut cur, &mut Items::default(), target), (k, (lt, le)), "round {round}");
         }
     }
 }

@@ -75,6 +75,22 @@ fn mask_255(path: &Path) -> Result<Mask> {
 }
 
 impl SampleFiles {
+    /// Every file of this sample, each with what it is (`left image`, `ground truth`, …): what no
+    /// output of a command may overwrite.
+    pub fn inputs(&self) -> Vec<(&'static str, PathBuf)> {
+        let optional = [
+            ("ground truth", &self.disparity),
+            ("ground-truth mask", &self.gt_mask),
+            ("object map", &self.objects),
+            ("material mask", &self.material),
+            ("calibration", &self.calibration),
+        ];
+        let mut files = vec![("left image", self.left.clone()), ("right image", self.right.clone())];
+        files.extend(optional.into_iter().filter_map(|(what, p)| p.clone().map(|p| (what, p))));
+        files.extend(self.nonocc.as_ref().map(|(NonoccFile::Mask255(p) | NonoccFile::ValidDisparity(p))| ("non-occlusion mask", p.clone())));
+        files
+    }
+
     /// Read every file of this sample and check their sizes agree.
     pub fn load(&self) -> Result<StereoSample> {
         let mut disparity = self.disparity.as_deref().map(read_disparity).transpose()?;
@@ -290,12 +306,22 @@ pub(crate) fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// The sorted files of `dir` whose extension is one of `exts` (lower-case).
-pub(crate) fn files_with_ext(dir: &Path, exts: &[&str]) -> Result<Vec<PathBuf>> {
-    Ok(sorted_entries(dir)?
-        .into_iter()
-        .filter(|p| p.is_file() && p.extension().is_some_and(|e| exts.contains(&e.to_string_lossy().to_lowercase().as_str())))
-        .collect())
+/// The sorted files of `dir` whose extension is one of `exts` (lower-case). An entry named so
+/// that is not a file (a dangling symlink, a folder) is an error naming it, never a sample
+/// silently left out.
+pub fn files_with_ext(dir: &Path, exts: &[&str]) -> Result<Vec<PathBuf>> {
+    let named = sorted_entries(dir)?.into_iter().filter(|p| p.extension().is_some_and(|e| exts.contains(&e.to_string_lossy().to_lowercase().as_str())));
+    named.map(|p| if p.is_file() { Ok(p) } else { Err(not_a_file(&p)) }).collect()
+}
+
+/// Why `path`, named like one of a dataset's files, is not one.
+fn not_a_file(path: &Path) -> Error {
+    let why = match std::fs::read_link(path) {
+        Ok(target) if !path.exists() => format!("a dangling symlink (its target {} does not exist)", target.display()),
+        _ if path.is_dir() => "a folder, not an image file".to_string(),
+        _ => "not a readable file".to_string(),
+    };
+    Error::invalid(path.display().to_string(), format!("{why}; remove or fix it (every image in the folder is one view of a pair)"))
 }
 
 /// The sorted sub-folders of `dir`.

@@ -6,7 +6,8 @@ use crate::dataset::{files_with_ext, FileDataset, SampleFiles};
 use smf_core::{Error, Result};
 use std::path::Path;
 
-const IMAGE_EXTS: [&str; 3] = ["png", "jpg", "jpeg"];
+/// Image extensions the readers decode (lower-case).
+pub const IMAGE_EXTS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 fn missing_partner(path: &Path) -> Error {
     Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "the other view of this pair is missing"))
@@ -16,8 +17,12 @@ fn missing_partner(path: &Path) -> Error {
 pub fn open(root: impl AsRef<Path>) -> Result<FileDataset> {
     let root = root.as_ref();
     let (ldir, rdir) = (root.join("left"), root.join("right"));
+    if ldir.is_dir() != rdir.is_dir() {
+        let (have, missing) = if ldir.is_dir() { (&ldir, &rdir) } else { (&rdir, &ldir) };
+        return Err(Error::invalid(missing.display().to_string(), format!("no such folder, beside {}: a folder of pairs holds left/ and right/ with the same file names (or <name>_left / <name>_right files)", have.display())));
+    }
     let mut samples = vec![];
-    if ldir.is_dir() && rdir.is_dir() {
+    if ldir.is_dir() {
         for l in files_with_ext(&ldir, &IMAGE_EXTS)? {
             let r = rdir.join(l.file_name().expect("listed files have names"));
             if !r.is_file() {

@@ -81,16 +81,65 @@ pub fn teacher_path(left: &Path, suffix: &str) -> PathBuf {
     left.with_file_name(format!("{stem}{suffix}"))
 }
 
+/// The extension of the maps a classical matcher writes (`scripts/sgbm.py` writes PFM).
+pub const WRITTEN_EXT: &str = ".pfm";
+
+/// Refuse `suffix` (the value of config key `key`) for maps the classical matcher writes beside
+/// the left images: they are PFM data, so the suffix ends in `.pfm` and stays in the image's
+/// folder; an image extension would write PFM data as an image, over the image itself when the
+/// extensions agree (`.png` on `0000.png`).
+pub fn check_written_suffix(key: &str, suffix: &str) -> Result<()> {
+    if !suffix.to_ascii_lowercase().ends_with(WRITTEN_EXT) || suffix.contains('/') {
+        return Err(Error::invalid(
+            format!("{key} = {suffix:?}"),
+            "the classical matcher writes a PFM map named <left image stem><suffix> beside each left image: use a suffix ending in .pfm, without a '/' (e.g. \".sgbm.pfm\")",
+        ));
+    }
+    Ok(())
+}
+
+/// The map at `path` exists as a file: else an error naming it, saying that it is a folder, or
+/// that it is missing and `missing` (how to make it).
+pub fn require_map(path: &Path, missing: &str) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::invalid(path.display().to_string(), "is a folder, not a disparity map (check the suffix: <left image stem><suffix> must name a map file)"));
+    }
+    if !path.is_file() {
+        return Err(Error::invalid(path.display().to_string(), format!("does not exist ({missing})")));
+    }
+    Ok(())
+}
+
 /// Read a classical matcher's map (PFM / PNG / ...) of a pair that is `width × height`: 0,
-/// negative and non-finite values mark its holes, which become +inf (invalid); another size is an
-/// error naming the file.
+/// negative and non-finite values mark its holes, which become +inf (invalid). Another size, or a
+/// value that no disparity of the pair can have (at least the image width), is an error naming
+/// the file.
 pub fn read_classical_map(path: &Path, width: usize, height: usize) -> Result<DisparityMap> {
+    require_map(path, "make it with `smf teacher`, or scripts/sgbm.py")?;
     let map = crate::formats::read_disparity(path)?;
     if (map.width, map.height) != (width, height) {
         return Err(Error::invalid(path.display().to_string(), format!("map is {}x{} but the pair is {width}x{height}", map.width, map.height)));
     }
-    let data = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok && *d > 0.0 { *d } else { f32::INFINITY }).collect();
+    let data: Vec<f32> = map.data.iter().zip(&map.valid).map(|(d, ok)| if *ok && *d > 0.0 && d.is_finite() { *d } else { f32::INFINITY }).collect();
+    let beyond: Vec<f32> = data.iter().copied().filter(|d| d.is_finite() && *d >= width as f32).collect();
+    if !beyond.is_empty() {
+        let max = beyond.iter().copied().fold(0.0f32, f32::max);
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!("{} pixels hold disparities of at least the {width} px image width (max {max} px), which no pixel of the pair can have: not a disparity map of this pair (depth, or another scale?); mark holes as inf or 0", beyond.len()),
+        ));
+    }
     Ok(DisparityMap::from_values(width, height, data))
+}
+
+/// Clamp the values of `map` above `max` px to `max`; returns how many were clamped.
+pub fn clamp_to(map: &mut DisparityMap, max: f32) -> usize {
+    let mut n = 0;
+    for d in map.data.iter_mut().filter(|d| d.is_finite() && **d > max) {
+        *d = max;
+        n += 1;
+    }
+    n
 }
 
 /// A file dataset whose samples carry the teacher's disparity instead of their ground truth.
@@ -104,9 +153,7 @@ impl TeacherDataset {
     pub fn new(inner: Arc<dyn Dataset>, cfg: TeacherConfig) -> Result<Self> {
         for i in 0..inner.len() {
             let path = Self::path_of(inner.as_ref(), &cfg, i)?;
-            if !path.is_file() {
-                return Err(Error::invalid(path.display().to_string(), "teacher disparity missing: run `smf teacher --config <your training config>` (`smf train` runs it when maps are missing)"));
-            }
+            require_map(&path, "the teacher's map: run `smf teacher --config <your training config>`; `smf train` runs it when maps are missing")?;
         }
         Ok(Self { inner, cfg })
     }
@@ -164,6 +211,28 @@ mod tests {
         assert!(back.contains("max_disp = \"auto\""), "{back}");
     }
 
+    /// A map's values must be disparities of the pair: a value at or beyond the width (1e30, 500
+    /// px on a 256 px image) is refused naming the file; holes (inf, NaN, 0, negative) stay holes.
+    #[test]
+    fn a_classical_map_beyond_the_image_width_is_refused_and_holes_stay_holes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.pfm");
+        for bad in [500.0f32, 1e30] {
+            crate::formats::write_disparity(&p, &DisparityMap::from_values(4, 2, vec![1.0, 2.0, bad, 3.0, 1.0, 1.0, 1.0, 1.0])).unwrap();
+            let err = read_classical_map(&p, 4, 2).unwrap_err().to_string();
+            assert!(err.contains("m.pfm") && err.contains("1 pixels hold disparities of at least the 4 px image width"), "{err}");
+        }
+        crate::formats::write_disparity(&p, &DisparityMap::from_values(4, 1, vec![f32::NAN, 0.0, -2.0, 3.5])).unwrap();
+        let mut m = read_classical_map(&p, 4, 1).unwrap();
+        assert_eq!(m.valid, [false, false, false, true]);
+        assert_eq!((clamp_to(&mut m, 2.0), m.data[3]), (1, 2.0));
+        assert!(check_written_suffix("eval.fill_with", ".png").unwrap_err().to_string().contains("eval.fill_with = \".png\""));
+        for bad in ["", ".sgbm", ".jpg", "/x.pfm"] {
+            assert!(check_written_suffix("k", bad).is_err(), "{bad:?}");
+        }
+        assert!(check_written_suffix("k", ".sgbm.pfm").is_ok());
+    }
+
     #[test]
     fn teacher_maps_replace_the_ground_truth_of_the_real_pair() {
         let root = smf_core::workspace_root().join("data/motorcycle");
@@ -176,7 +245,11 @@ mod tests {
         let inner = crate::spec::DataSpec::Middlebury { root: dir.path().into() }.open().unwrap();
         let cfg = TeacherConfig::default();
         let err = TeacherDataset::new(inner.clone(), cfg.clone()).err().unwrap().to_string();
-        assert!(err.contains("im0.sgbm.pfm") && err.contains("smf teacher"), "{err}");
+        assert!(err.contains("im0.sgbm.pfm") && err.contains("does not exist") && err.contains("smf teacher"), "{err}");
+        std::fs::create_dir(dir.path().join("im0.sgbm.pfm")).unwrap();
+        let err = TeacherDataset::new(inner.clone(), cfg.clone()).err().unwrap().to_string();
+        assert!(err.contains("im0.sgbm.pfm") && err.contains("is a folder"), "{err}");
+        std::fs::remove_dir(dir.path().join("im0.sgbm.pfm")).unwrap();
         // a teacher with holes (0) and a value elsewhere
         let mut data = vec![5.0f32; gt.width * gt.height];
         data[0] = 0.0;

@@ -179,6 +179,49 @@ fn opencv_files_with_the_image_size_written_from_numpy_read_back_the_same_rig() 
     assert!(err.contains("size_3x1.yml") && err.contains("key size: expected a 1x2 or 2x1 matrix"), "{err}");
 }
 
+/// `text` with every vector matrix (one row or one column) as `cv2.FileStorage` writes a 1-D
+/// numpy array: `!!opencv-nd-matrix` with `sizes: [ n ]`.
+fn as_nd_vectors(text: &str) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        let (l, next) = (lines[i].trim(), lines.get(i + 1).map(|n| n.trim()).unwrap_or_default());
+        let dims = l.strip_prefix("rows: ").zip(next.strip_prefix("cols: "));
+        match dims.filter(|(r, c)| *r == "1" || *c == "1") {
+            Some((r, c)) => {
+                let n = if r == "1" { c } else { r };
+                let tag = out.pop().map_or_else(String::new, |t: String| t.replace("!!opencv-matrix", "!!opencv-nd-matrix"));
+                out.extend([tag, format!("   sizes: [ {n} ]")]);
+                i += 2;
+            }
+            None => {
+                out.push(lines[i].to_string());
+                i += 1;
+            }
+        }
+    }
+    out.join("\n") + "\n"
+}
+
+/// A FileStorage YAML of numpy arrays as `cv2.FileStorage` writes 1-D ones (`D1`, `D2`, `T` as
+/// `!!opencv-nd-matrix` with `sizes: [ n ]`) reads back the same rig; a 3-D one is named.
+#[test]
+fn opencv_files_with_one_dimensional_nd_matrices_read_back_the_same_rig() {
+    let (dir, json) = reference();
+    let want = rig(&json["cases"][0], json);
+    let bad = tempfile::tempdir().unwrap();
+    let text = as_nd_vectors(&std::fs::read_to_string(dir.path().join("opencv.yml")).unwrap());
+    assert!(text.matches("!!opencv-nd-matrix").count() >= 3 && text.contains("sizes: [ 5 ]"), "{text}");
+    let p = bad.path().join("nd.yml");
+    std::fs::write(&p, &text).unwrap();
+    let got = rectify::read_rig(&p, None, KittiCams::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert_same_rig(&got, &want, 1e-15, "nd.yml");
+    std::fs::write(&p, edit(&text, "sizes: [ 5 ]", "sizes: [ 5, 1, 1 ]")).unwrap();
+    let err = read_err(&p, None, "02,03");
+    assert!(err.contains("nd.yml") && err.contains("sizes: expected [n] or [rows, cols]"), "{err}");
+}
+
 /// A zero, reflecting, scaled or slightly skewed `R` is refused by the reader and by
 /// `stereo_rectify`; a rotation within the tolerance is accepted.
 #[test]

@@ -41,12 +41,21 @@ impl Default for GuidanceConfig {
 }
 
 impl GuidanceConfig {
-    /// `k > 0` and `c > 0`, both finite.
+    /// The largest gain `k` (Poggi et al. use 10).
+    pub const MAX_K: f64 = 1000.0;
+    /// The range of the width `c` in disparity steps (Poggi et al. use 1): narrower than 0.1 the
+    /// Gaussian is a spike that zeroes every other hypothesis (and underflows in float32: c = 1e-30
+    /// made every hinted pixel inf); up to 1e6 (with k = 1, the identity).
+    pub const C_RANGE: (f64, f64) = (0.1, 1e6);
+
+    /// `k` positive and at most [`GuidanceConfig::MAX_K`], `c` within [`GuidanceConfig::C_RANGE`].
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("k", self.k), ("c", self.c)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(format!("guidance.{name}"), format!("{v}: must be a positive number")));
-            }
+        if !(self.k > 0.0 && self.k <= Self::MAX_K) {
+            return Err(Error::invalid("guidance.k", format!("{:?}: must be a positive gain of at most {} (Poggi et al.'s is 10)", self.k, Self::MAX_K)));
+        }
+        let (lo, hi) = Self::C_RANGE;
+        if !(self.c >= lo && self.c <= hi) {
+            return Err(Error::invalid("guidance.c", format!("{:?}: must be a positive width from {lo} to {hi:e} disparity steps (Poggi et al.'s is 1)", self.c)));
         }
         Ok(())
     }
@@ -164,6 +173,10 @@ mod tests {
         let m = Tensor::ones([2, 3, 4, 4], (Kind::Float, Device::Cpu));
         assert!(Hints::new(&m, GuidanceConfig::default()).is_err());
         assert!(Hints::new(&m.narrow(1, 0, 1), GuidanceConfig { k: 0.0, c: 1.0 }).is_err());
+        for (k, c) in [(10.0, 1e-30), (10.0, 0.0), (10.0, f64::NAN), (1e30, 1.0), (f64::INFINITY, 1.0), (10.0, 1e7), (-1.0, 1.0)] {
+            assert!(GuidanceConfig { k, c }.validate().is_err(), "k={k} c={c}");
+        }
+        assert!(GuidanceConfig { k: 1000.0, c: 0.1 }.validate().is_ok());
         let h = Hints::new(&m.narrow(1, 0, 1), GuidanceConfig::default()).unwrap();
         assert!(h.weights(&Tensor::ones([2, 5, 3, 2], (Kind::Float, Device::Cpu)), 2).is_err());
     }

@@ -468,7 +468,12 @@ impl Predictor {
         let left = match (&dr, want.fill_occlusions) {
             (Some(dr), true) => {
                 let arbiter = aids.arbitrate.map(|rule| Arbiter { left: &l, right: &r, rule });
-                fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref(), Some(&l))?.0
+                let filled = fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref(), Some(&l))?.0;
+                // the fill's values come from the classical map too: the clamp holds for them
+                match self.max_disparity {
+                    Some(m) => filled.f_clamp_max(m)?,
+                    None => filled,
+                }
             }
             _ => dl,
         };

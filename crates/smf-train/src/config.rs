@@ -67,8 +67,8 @@ pub struct StageConfig {
     #[serde(default, skip_serializing_if = "Precision::is_fp32")]
     pub precision: Precision,
     /// Fine-tuning: labelled scenes replayed beside the unlabelled data, against forgetting
-    /// (`[finetune.replay]`; not the paper's).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// (`[finetune.replay]`; not the paper's; `enabled = false` alone turns it off).
+    #[serde(default, deserialize_with = "section", skip_serializing_if = "Option::is_none")]
     pub replay: Option<ReplayConfig>,
     /// Fine-tuning: the aided output of the network itself as the teacher, remade at each round
     /// (`[finetune.self_training]`; not the paper's; needs `teacher`, whose map the aids fill from).
@@ -192,7 +192,7 @@ impl ReplayConfig {
     /// A positive finite weight, at least one sample, crops of multiples of 32.
     fn validate(&self, stage: &str) -> std::result::Result<(), String> {
         if !(self.weight.is_finite() && self.weight > 0.0) {
-            return Err(format!("{stage}.replay.weight = {}: must be finite and positive (leave [{stage}.replay] out for none)", self.weight));
+            return Err(format!("{stage}.replay.weight = {}: must be finite and positive (`enabled = false` in [{stage}.replay] turns the replay off)", self.weight));
         }
         if self.batch_size == 0 || self.every == 0 {
             return Err(format!("{stage}.replay.batch_size and every must be at least 1"));
@@ -400,6 +400,10 @@ impl Section for EvalConfig {
     const REQUIRED: &'static [&'static str] = &["name", "data"];
 }
 
+impl Section for ReplayConfig {
+    const REQUIRED: &'static [&'static str] = &["data", "crop"];
+}
+
 /// `[pretrain]`, `[finetune]` or `[eval]`: a section with `enabled = false` needs none of its
 /// other keys (it is then absent); a complete one is kept, so that a file `extends`-ing it can
 /// switch it back on.
@@ -465,6 +469,10 @@ impl TrainConfig {
         let mut cfg: Self = layered.value.try_into().map_err(|e: toml::de::Error| config_error(e.to_string().trim_end().to_string()))?;
         if cfg.init.as_deref().is_some_and(|p| p.as_os_str().is_empty()) {
             cfg.init = None;
+        }
+        // `fill_with = ""` means no classical map (the background fills alone), never `<stem>`
+        if let Some(ev) = cfg.eval.as_mut().filter(|e| e.fill_with.as_deref() == Some("")) {
+            ev.fill_with = None;
         }
         cfg.origins = layered.origins;
         cfg.validate().map_err(config_error)?;
@@ -561,30 +569,54 @@ impl TrainConfig {
     }
 
     /// Every classical-matcher job this run needs: the fine-tuning pairs' teacher maps and the
-    /// evaluation set's reference maps, without duplicates (what `cargo xtask teacher` runs).
+    /// evaluation set's reference maps, without duplicates (what `cargo xtask teacher` runs). A
+    /// suffix that is not a PFM map's, or a map that would land on a file of a dataset the run
+    /// reads (an image, a ground truth) or on a folder, is refused naming the key.
     pub fn teacher_jobs(&self) -> Result<Vec<crate::eval::TeacherJob>> {
         self.check_paths()?;
-        let mut jobs: Vec<crate::eval::TeacherJob> = Vec::new();
-        let max = self.maxdisp.unwrap_or(192) as f64;
-        for stage in [&self.pretrain, &self.finetune].into_iter().flatten().filter(|s| s.enabled) {
-            if let Some(t) = stage.teacher.as_ref().filter(|t| t.enabled) {
-                jobs.extend(crate::eval::teacher_jobs(stage.data.open()?.as_ref(), &t.suffix, t.max_disp)?);
-            }
+        let mut jobs: Vec<(String, crate::eval::TeacherJob)> = Vec::new();
+        let mut inputs: std::collections::HashMap<PathBuf, (&'static str, PathBuf)> = std::collections::HashMap::new();
+        for (key, spec, suffix, range) in self.classical_maps() {
+            smf_data::teacher::check_written_suffix(&key, suffix)?;
+            let data = spec.open()?;
+            let files = (0..data.len()).filter_map(|i| data.files(i)).flat_map(|f| f.inputs());
+            inputs.extend(files.map(|(what, p)| (smf_core::fs::same_file_key(&p), (what, p))));
+            jobs.extend(crate::eval::teacher_jobs(data.as_ref(), suffix, range)?.into_iter().map(|j| (key.clone(), j)));
         }
-        if let Some(ev) = self.eval.as_ref().filter(|e| e.enabled) {
-            if let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) {
-                jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), &r.suffix, max)?);
+        for (key, j) in &jobs {
+            if let Some((what, p)) = inputs.get(&smf_core::fs::same_file_key(&j.out)) {
+                return Err(Error::invalid(format!("{key} = {:?}", j.out.file_name().unwrap_or_default()), format!("its map would overwrite the {what} {}; pick a suffix that names a new file (e.g. \".sgbm.pfm\")", p.display())));
             }
-            // the occlusion fill's classical maps, at the fine-tuning teacher's range (the same rig)
-            if let Some(suffix) = ev.fill_with.as_ref().filter(|_| ev.fill_occlusions) {
-                let teacher = self.finetune.as_ref().filter(|f| f.enabled).and_then(|f| f.teacher.as_ref()).filter(|t| t.enabled);
-                let range = teacher.map_or(smf_data::teacher::MaxDisp::Pixels(max), |t| t.max_disp);
-                jobs.extend(crate::eval::teacher_jobs(ev.data.open()?.as_ref(), suffix, range)?);
+            if j.out.is_dir() {
+                return Err(Error::invalid(j.out.display().to_string(), format!("is a folder where {key} names the classical map; pick another suffix")));
             }
         }
         let mut seen = std::collections::HashSet::new();
-        jobs.retain(|j| seen.insert(j.out.clone()));
-        Ok(jobs)
+        Ok(jobs.into_iter().map(|(_, j)| j).filter(|j| seen.insert(j.out.clone())).collect())
+    }
+
+    /// The classical maps an enabled part of the run reads: (config key of the suffix, dataset,
+    /// suffix, search range) for the stages' teachers, the evaluation's reference and its fill.
+    fn classical_maps(&self) -> Vec<(String, &DataSpec, &str, smf_data::teacher::MaxDisp)> {
+        use smf_data::teacher::MaxDisp;
+        let max = MaxDisp::Pixels(self.maxdisp.unwrap_or(192) as f64);
+        let mut maps = Vec::new();
+        for (name, stage) in [("pretrain", &self.pretrain), ("finetune", &self.finetune)] {
+            let Some(s) = stage.as_ref().filter(|s| s.enabled) else { continue };
+            if let Some(t) = s.teacher.as_ref().filter(|t| t.enabled) {
+                maps.push((format!("{name}.teacher.suffix"), &s.data, t.suffix.as_str(), t.max_disp));
+            }
+        }
+        let Some(ev) = self.eval.as_ref().filter(|e| e.enabled) else { return maps };
+        if let Some(r) = ev.reference.as_ref().filter(|r| r.enabled) {
+            maps.push(("eval.reference.suffix".into(), &ev.data, r.suffix.as_str(), max));
+        }
+        // the occlusion fill's classical maps, at the fine-tuning teacher's range (the same rig)
+        if let Some(suffix) = ev.fill_with.as_deref().filter(|_| ev.fill_occlusions) {
+            let teacher = self.finetune.as_ref().filter(|f| f.enabled).and_then(|f| f.teacher.as_ref()).filter(|t| t.enabled);
+            maps.push(("eval.fill_with".into(), &ev.data, suffix, teacher.map_or(max, |t| t.max_disp)));
+        }
+        maps
     }
 
     /// The configuration as TOML (written into the run folder and into checkpoints).
@@ -766,6 +798,16 @@ mod tests {
         std::fs::write(&p, "extends = \"default\"\n[finetune.replay]\nenabled = false\nweight = 0.0\n").unwrap();
         let off = TrainConfig::load(Some(&p)).unwrap();
         assert!(off.finetune.and_then(|f| f.replay).is_some_and(|r| !r.enabled));
+        // the advice of the weight's error is what works when extending: `enabled = false`
+        std::fs::write(&p, "extends = \"default\"\n[finetune.replay]\nweight = 0\n").unwrap();
+        let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
+        assert!(err.contains("`enabled = false` in [finetune.replay] turns the replay off") && !err.contains("leave"), "{err}");
+        std::fs::write(&p, "extends = \"default\"\n[finetune.replay]\nenabled = false\n").unwrap();
+        assert!(TrainConfig::load(Some(&p)).is_ok());
+        // and alone, in a file that extends nothing, `enabled = false` needs no other key
+        let alone = "model = \"tiny\"\n[finetune]\nsteps = 1\nbatch_size = 1\ncrop = [64, 64]\nschedule = { lr = 1e-4 }\n[finetune.data]\nkind = \"folder\"\nroot = \"/p\"\n[finetune.replay]\nenabled = false\n";
+        std::fs::write(&p, alone).unwrap();
+        assert!(TrainConfig::load(Some(&p)).unwrap().finetune.unwrap().replay.is_none());
     }
 
     /// Self-training needs a teacher to fill from and a teacher weight to use its labels; a file
@@ -873,10 +915,19 @@ mod tests {
         std::fs::write(&p, "extends = \"default\"\n").unwrap();
         let ev = TrainConfig::load(Some(&p)).unwrap().eval.unwrap();
         assert!(ev.arbitrate && ev.fill_occlusions && ev.fill_with.is_some(), "the main job arbitrates");
+        // a file extending the main job turns the fill off with one key, or keeps it without SGBM
         std::fs::write(&p, "extends = \"default\"\n[eval]\nfill_occlusions = false\n").unwrap();
+        let ev = TrainConfig::load(Some(&p)).unwrap().eval.unwrap();
+        assert!(!ev.fill_occlusions && ev.fill_with.is_none() && !ev.arbitrate, "{ev:?}");
+        std::fs::write(&p, "extends = \"default\"\n[eval]\nfill_with = \"\"\n").unwrap();
+        let ev = TrainConfig::load(Some(&p)).unwrap().eval.unwrap();
+        assert!(ev.fill_occlusions && ev.fill_with.is_none() && !ev.arbitrate, "{ev:?}");
+        assert!(TrainConfig::load(Some(&p)).unwrap().teacher_jobs().unwrap().iter().all(|j| j.out.extension().is_some()), "no map named without an extension");
+        // the keys a file sets itself are checked
+        std::fs::write(&p, "extends = \"default\"\n[eval]\narbitrate = true\nfill_occlusions = false\n").unwrap();
         let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
         assert!(err.contains("eval.arbitrate needs eval.fill_occlusions = true and eval.fill_with"), "{err}");
-        std::fs::write(&p, "extends = \"default\"\n[eval]\narbitrate = false\nfill_occlusions = false\n").unwrap();
+        std::fs::write(&p, "extends = \"default\"\n[eval]\nfill_with = \".sgbm.pfm\"\nfill_occlusions = false\n").unwrap();
         assert!(TrainConfig::load(Some(&p)).unwrap_err().to_string().contains("eval.fill_with needs"));
     }
 }

@@ -28,22 +28,26 @@ impl std::fmt::Display for Change {
     }
 }
 
-/// The keys that differ between `old` (a checkpoint's run config) and `new` (this run's), both
-/// TOML; an error when the model differs, naming `checkpoint` and the change.
-pub fn resume_changes(checkpoint: &str, old: &str, new: &str) -> Result<Vec<Change>> {
-    let parse = |text: &str, what: &str| {
-        text.parse::<toml::Table>().map_err(|e| Error::invalid(checkpoint.to_string(), format!("{what} config does not parse: {e}")))
-    };
-    let (old, new) = (flatten(&parse(old, "the checkpoint's")?), flatten(&parse(new, "this run's")?));
+/// The keys that differ between `old` (the config `source` was written under) and `new` (this
+/// run's), both TOML, the run folder aside.
+pub fn changes(source: &str, old: &str, new: &str) -> Result<Vec<Change>> {
+    let parse = |text: &str, what: &str| text.parse::<toml::Table>().map_err(|e| Error::invalid(source.to_string(), format!("{what} config does not parse: {e}")));
+    let (old, new) = (flatten(&parse(old, "the earlier run's")?), flatten(&parse(new, "this run's")?));
     let unset = || "(unset)".to_string();
-    let changes: Vec<Change> = old
+    Ok(old
         .keys()
         .chain(new.keys())
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
         .filter(|k| old.get(*k) != new.get(*k) && !IGNORED_KEYS.contains(&k.as_str()))
         .map(|k| Change { key: k.clone(), old: old.get(k).cloned().unwrap_or_else(unset), new: new.get(k).cloned().unwrap_or_else(unset) })
-        .collect();
+        .collect())
+}
+
+/// [`changes`] from a checkpoint's run config (`old`) to this run's (`new`); an error when the
+/// model differs, naming `checkpoint` and the change.
+pub fn resume_changes(checkpoint: &str, old: &str, new: &str) -> Result<Vec<Change>> {
+    let changes = changes(checkpoint, old, new)?;
     let model: Vec<String> = changes.iter().filter(|c| MODEL_KEYS.contains(&c.key.as_str())).map(Change::to_string).collect();
     if !model.is_empty() {
         return Err(Error::invalid(

@@ -1,6 +1,8 @@
 //! Reading a training config file: the file it builds on (`extends`, stated in the file, never
 //! implied), its relative paths resolved against the folder of the file that names them, and
-//! which file set each path (for the errors that name a missing one).
+//! which file set each path (for the errors that name a missing one). A file that extends another
+//! never inherits its run folder (it gets `runs/<its stem>` beside it unless it names one), and a
+//! switch a file turns off drops the keys it inherited for that switch ([`SWITCHES`]).
 
 use smf_core::{Error, Result};
 use std::collections::BTreeMap;
@@ -19,6 +21,29 @@ const TOP_PATHS: [&str; 2] = ["out_dir", "init"];
 const DATA_PATHS: [&str; 2] = ["root", "textures"];
 /// The sections that hold a dataset table.
 const DATA_SECTIONS: [&str; 3] = ["pretrain", "finetune", "eval"];
+/// `(section, key, value that turns it off, the keys that only mean something with it on)`: a
+/// file setting `section.key` to that value drops what it inherits of those keys, so every
+/// `extends` chain can turn off what it inherits (the keys it sets itself stay, and are checked).
+const SWITCHES: [(&str, &str, SwitchOff, &[&str]); 2] = [
+    ("eval", "fill_occlusions", SwitchOff::False, &["fill_with", "arbitrate"]),
+    ("eval", "fill_with", SwitchOff::Empty, &["arbitrate"]),
+];
+
+/// The value that turns a [`SWITCHES`] key off.
+#[derive(Clone, Copy)]
+enum SwitchOff {
+    False,
+    Empty,
+}
+
+impl SwitchOff {
+    fn matches(self, v: &toml::Value) -> bool {
+        match self {
+            Self::False => v.as_bool() == Some(false),
+            Self::Empty => v.as_str() == Some(""),
+        }
+    }
+}
 
 /// Which file set each path-valued key (dotted key, e.g. `finetune.data.root`).
 #[derive(Debug, Clone, Default)]
@@ -73,6 +98,9 @@ fn layer(text: &str, origin: &Path, chain: &mut Vec<PathBuf>) -> Result<Layered>
     chain.push(origin.to_path_buf());
     let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| config_error(origin, e.to_string().trim_end()))?;
     let dir = origin.parent().map_or_else(|| PathBuf::from("/"), Path::to_path_buf);
+    if table.contains_key("extends") && !table.contains_key("out_dir") {
+        table.insert("out_dir".into(), own_run_folder(origin).into());
+    }
     let mut origins = PathOrigins::default();
     resolve_paths(&mut table, &dir, origin, &mut origins);
     let mut layered = match table.remove("extends") {
@@ -80,9 +108,29 @@ fn layer(text: &str, origin: &Path, chain: &mut Vec<PathBuf>) -> Result<Layered>
         Some(toml::Value::String(base)) => base_layer(&base, &dir, origin, chain)?,
         Some(other) => return Err(config_error(origin, format!("extends = {other}: expected a string (\"{DEFAULT_NAME}\" or a path to a .toml file)"))),
     };
+    drop_switched_off(&mut layered.value, &table);
     merge(&mut layered.value, toml::Value::Table(table));
     layered.origins.0.extend(origins.0);
     Ok(layered)
+}
+
+/// The run folder of a file that extends another and names none: `runs/<file stem>` beside it,
+/// never the folder of the run it builds on (that run's checkpoints are someone's work).
+fn own_run_folder(origin: &Path) -> String {
+    let stem = origin.file_stem().map_or_else(|| "train".into(), |s| s.to_string_lossy().into_owned());
+    format!("runs/{stem}")
+}
+
+/// Remove from `base` the keys that a [`SWITCHES`] key `over` turns off makes meaningless.
+fn drop_switched_off(base: &mut toml::Value, over: &toml::Table) {
+    for (section, key, off, dependents) in SWITCHES {
+        let turned_off = over.get(section).and_then(|s| s.get(key)).is_some_and(|v| off.matches(v));
+        if let (true, Some(toml::Value::Table(inherited))) = (turned_off, base.get_mut(section)) {
+            for d in dependents {
+                inherited.remove(*d);
+            }
+        }
+    }
 }
 
 /// What `extends = "<name>"` in `origin` (in folder `dir`) names.
@@ -192,7 +240,9 @@ mod tests {
         std::fs::write(sub.join("mine.toml"), text).unwrap();
         let l = read(&sub.join("mine.toml")).unwrap();
         let s = |k: &str| l.value.get(k).unwrap().as_str().unwrap().to_string();
-        assert_eq!((s("out_dir"), s("init")), (base.join("runs/b").display().to_string(), String::new()));
+        // its own run folder beside it, never the base's runs/b
+        assert_eq!((s("out_dir"), s("init")), (sub.join("runs/mine").display().to_string(), String::new()));
+        assert_eq!(read(&base.join("b.toml")).unwrap().value["out_dir"].as_str(), Some(base.join("runs/b").to_str().unwrap()));
         assert_eq!(l.value["eval"]["data"]["root"].as_str(), Some(dir.path().join("val").to_str().unwrap()));
         assert_eq!(l.value["finetune"]["data"]["parts"][0]["root"].as_str(), Some(sub.join("pairs").to_str().unwrap()));
         assert_eq!(l.origins.0["finetune.data.parts[0].root"], sub.join("mine.toml"));
@@ -215,11 +265,33 @@ mod tests {
         assert!(read(&p).err().unwrap().to_string().contains("extends = 3"));
     }
 
+    /// A switch turned off drops the inherited keys that depend on it, not the ones the same
+    /// file sets.
+    #[test]
+    fn a_switch_turned_off_drops_what_it_inherited_for_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("off.toml");
+        let eval = |text: &str| {
+            std::fs::write(&p, format!("extends = \"default\"\n[eval]\n{text}\n")).unwrap();
+            read(&p).unwrap().value["eval"].as_table().unwrap().clone()
+        };
+        let main = eval("");
+        assert!(main.contains_key("fill_with") && main["arbitrate"].as_bool() == Some(true), "{main:?}");
+        let off = eval("fill_occlusions = false");
+        assert!(!off.contains_key("fill_with") && !off.contains_key("arbitrate") && off.contains_key("reference"), "{off:?}");
+        let empty = eval("fill_with = \"\"");
+        assert!(!empty.contains_key("arbitrate") && empty["fill_occlusions"].as_bool() == Some(true), "{empty:?}");
+        let own = eval("fill_occlusions = false\nfill_with = \".x.pfm\"");
+        assert_eq!(own["fill_with"].as_str(), Some(".x.pfm"), "a key the file sets itself stays");
+    }
+
     #[test]
     fn the_embedded_main_job_resolves_in_the_repository() {
         let l = embedded_default().unwrap();
         let root = l.value["finetune"]["data"]["root"].as_str().unwrap();
         assert_eq!(Path::new(root), smf_core::workspace_root().join("data/motorcycle"));
+        // the main job keeps its own run folder (it extends nothing)
+        assert_eq!(Path::new(l.value["out_dir"].as_str().unwrap()), smf_core::workspace_root().join("runs/default"));
         assert_eq!(normalise(Path::new("/a/./b/../c")), Path::new("/a/c"));
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::checkpoint::{load, CheckpointDir, RunState};
 use crate::config::{StageConfig, TrainConfig};
-use crate::config_changes::resume_changes;
+use crate::config_changes::{changes, resume_changes};
 use crate::run_lock::RunLock;
 use crate::self_training::{labels_dir, make_labels, LabelDataset};
 use crate::eval::{evaluate, EvalRun, Holes};
@@ -134,6 +134,8 @@ impl Trainer {
         let ckpts = CheckpointDir::new(cfg.out_dir.join("checkpoints"), cfg.keep_last);
         if opts.resume && main {
             check_resumable(&cfg, &ckpts, &config_toml)?; // a refused resume changes no file
+        } else if main {
+            check_not_another_run(&cfg.out_dir, &config_toml)?;
         }
         std::fs::create_dir_all(&cfg.out_dir).map_err(|e| Error::io(&cfg.out_dir, e))?;
         // before anything in the folder is touched: a second run on it fails here
@@ -814,6 +816,34 @@ pub fn load_weights(net: &TrainNet, path: &std::path::Path) -> Result<()> {
         ck.get(&key).map(Tensor::shallow_clone)
     };
     net.load_state(path, &get, false)
+}
+
+/// A new run (no `--resume`) in a folder that holds a run of another config would replace that
+/// run's checkpoints and config and append to its log: refused, naming what differs and a free
+/// folder. The same config again restarts that run.
+fn check_not_another_run(out_dir: &std::path::Path, config_toml: &str) -> Result<()> {
+    let earlier = out_dir.join("config.toml");
+    let Ok(old) = std::fs::read_to_string(&earlier) else { return Ok(()) };
+    let differ = changes(&earlier.display().to_string(), &old, config_toml)?;
+    if differ.is_empty() {
+        return Ok(());
+    }
+    let shown: Vec<String> = differ.iter().take(3).map(ToString::to_string).collect();
+    let more = if differ.len() > 3 { format!(" and {} more", differ.len() - 3) } else { String::new() };
+    Err(Error::invalid(
+        out_dir.display().to_string(),
+        format!(
+            "the run folder holds another run, of another config ({}{more}); continue that run with --resume, or start this one in a free folder: --out-dir {}",
+            shown.join("; "),
+            free_folder(out_dir).display()
+        ),
+    ))
+}
+
+/// The first of `<dir>-2`, `<dir>-3`, … that does not exist.
+fn free_folder(dir: &std::path::Path) -> PathBuf {
+    let name = dir.file_name().map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
+    (2..).map(|i| dir.with_file_name(format!("{name}-{i}"))).find(|p| !p.exists()).expect("an unbounded range")
 }
 
 /// Before a `--resume` touches the run folder: it holds a checkpoint of an enabled stage, and each

@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use smf_bench::suite::{default_cases, select, smoke_cli_cases, wants_bf16};
-use smf_bench::Case;
+use smf_bench::{Case, Work};
 use smf_bench::{profile_case, run_case, BenchOptions, TorchWorker};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,7 +46,8 @@ struct Args {
     #[arg(long)]
     list: bool,
     /// Instead of the side-by-side lines, where our side's time goes: per-stage `profile …` lines
-    /// for the whole-network cases (CFNet, SMFormer) of the selection.
+    /// for the whole-network cases (CFNet, SMFormer, the Motorcycle network and main-job lines) of
+    /// the selection.
     #[arg(long)]
     profile: bool,
 }
@@ -104,7 +105,7 @@ fn main() -> ExitCode {
     let listed = if args.smoke { smoke_cli_cases().into_iter().filter(|c| bf16 || c.fp32_twin().is_none()).collect() } else { default_cases(device.is_cuda(), bf16) };
     let mut cases = select(listed, &args.only);
     if args.profile {
-        cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. }));
+        cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. } | Case::Motorcycle(Work::Network | Work::MainJob)));
     }
     if args.list || cases.is_empty() {
         cases.iter().for_each(|c| println!("{}", c.name()));

@@ -3,11 +3,13 @@
 //! (same weights, same inputs) and checks its outputs against the worker's `outputs.safetensors`.
 
 mod cost;
+mod motorcycle;
 mod network;
 mod train;
 mod vfm;
 
 use crate::options::BenchOptions;
+pub use motorcycle::Work;
 use serde_json::Value;
 use smf_core::{Error, Result};
 use smf_vfm::dinov2::Dinov2Config;
@@ -50,6 +52,9 @@ pub enum Case {
     /// (with the network's float32 islands), the reference under `torch.autocast(device,
     /// dtype=torch.bfloat16)`; the line also gives our fp32 time and the error against fp32.
     Bf16(Box<Case>),
+    /// Ours alone on the whole Motorcycle pair (741×500): the shipped network, the main job's
+    /// output with every aid, or one aid by its fast or its exact path ([`Work`]).
+    Motorcycle(Work),
 }
 
 impl Case {
@@ -67,6 +72,7 @@ impl Case {
             Case::TrainStep { preset, h, w } => format!("train_step_{preset}_{h}x{w}"),
             Case::Onnx { h, w } => format!("onnxruntime_dinov2_vit_s_{h}x{w}"),
             Case::Bf16(inner) => format!("{}_bf16", inner.name()),
+            Case::Motorcycle(work) => format!("{}_741x500", work.name()),
         }
     }
 
@@ -92,7 +98,7 @@ impl Case {
     /// size takes about 25 s a side on 2 cores, CFNet at 256×512 about 10 s).
     pub fn max_runs(&self) -> Option<usize> {
         match self {
-            Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } | Case::TrainStep { .. } => Some(5),
+            Case::SmFormer { .. } | Case::Cfnet { .. } | Case::Onnx { .. } | Case::TrainStep { .. } | Case::Motorcycle(_) => Some(5),
             Case::Bf16(inner) => inner.max_runs(),
             _ => None,
         }
@@ -103,6 +109,7 @@ impl Case {
         match self {
             Case::Onnx { h, w } => network::onnx_prepare(*h, *w, dir, opts),
             Case::Bf16(inner) => inner.prepare(dir, opts),
+            Case::Motorcycle(work) => motorcycle::prepare(*work, dir),
             _ => Ok(()),
         }
     }
@@ -117,6 +124,7 @@ impl Case {
             Case::Onnx { .. } => network::onnx(dir, opts),
             Case::TrainStep { preset, .. } => train::train_step(preset, dir, opts, None),
             Case::Bf16(inner) => bf16(inner, dir, opts),
+            Case::Motorcycle(work) => motorcycle::build(*work, dir, opts),
             other => cost::build(other, dir, opts),
         }
     }

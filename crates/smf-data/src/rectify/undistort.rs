@@ -44,6 +44,16 @@ pub struct RectifyMap {
     pub y: Vec<f32>,
 }
 
+impl RectifyMap {
+    /// The share of the rectified pixels that read a pixel of a `width × height` original (the
+    /// others are black in [`crate::rectify::remap_bilinear`]'s output).
+    pub fn valid_share(&self, width: usize, height: usize) -> f64 {
+        let (w, h) = ((width as f32 - 1.0).max(0.0), (height as f32 - 1.0).max(0.0));
+        let inside = self.x.iter().zip(&self.y).filter(|(x, y)| (0.0..=w).contains(*x) && (0.0..=h).contains(*y)).count();
+        inside as f64 / self.x.len().max(1) as f64
+    }
+}
+
 /// Pixel `(u, v)` of the original image seen along the normalised ray `(x, y, 1)`: the
 /// forward distortion model of `cv::initUndistortRectifyMap` / `cv::projectPoints`.
 fn distort(k: &Mat3, d: &Distortion, x: f64, y: f64) -> (f64, f64) {

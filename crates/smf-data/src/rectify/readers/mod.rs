@@ -55,7 +55,10 @@ pub(crate) fn matrix(node: &Node, key: &str) -> std::result::Result<(usize, usiz
             return Err(format!("key {key}.dt: unsupported element type {dt:?} (expected d, f or an integer type)"));
         }
     }
-    let (rows, cols) = (dim("rows")?, dim("cols")?);
+    let (rows, cols) = match node.get("sizes").filter(|_| node.get("rows").is_none()) {
+        Some(sizes) => nd_shape(sizes, key)?,
+        None => (dim("rows")?, dim("cols")?),
+    };
     let data = require(node, "data").map_err(|e| format!("key {key}: {e}"))?.numbers(&format!("{key}.data"))?;
     if data.len() != rows * cols {
         return Err(format!("key {key}: data has {} numbers but rows x cols = {rows}x{cols}", data.len()));
@@ -64,6 +67,19 @@ pub(crate) fn matrix(node: &Node, key: &str) -> std::result::Result<(usize, usiz
         return Err(format!("key {key}: {v} is not finite"));
     }
     Ok((rows, cols, data))
+}
+
+/// The shape of an `!!opencv-nd-matrix` (what `cv2.FileStorage` writes for a 1-D numpy array,
+/// `sizes: [ n ]`) as rows × cols: `[n]` is 1×n, `[r, c]` is r×c.
+fn nd_shape(sizes: &Node, key: &str) -> std::result::Result<(usize, usize), String> {
+    let v = sizes.numbers(&format!("{key}.sizes"))?;
+    let whole = |n: f64| (n >= 0.0 && n.fract() == 0.0).then_some(n as usize);
+    match v[..] {
+        [n] => whole(n).map(|n| (1, n)),
+        [r, c] => whole(r).zip(whole(c)),
+        _ => None,
+    }
+    .ok_or_else(|| format!("key {key}.sizes: expected [n] or [rows, cols] (a 1-D or 2-D !!opencv-nd-matrix), got {v:?}"))
 }
 
 /// A 3×3 matrix from 9 numbers; the error names `key` and the shape found.
