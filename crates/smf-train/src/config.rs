@@ -658,7 +658,7 @@ mod tests {
         let d = TrainConfig::load(None).unwrap();
         assert_eq!(d.model, "dinov2_vit_s");
         let st = d.finetune.as_ref().and_then(|f| f.self_training()).expect("self-training on the aided output");
-        assert_eq!((st.round_steps(64), st.arbitrate), (vec![0, 32], true));
+        assert_eq!((st.round_steps(112), st.arbitrate, st.distill), (vec![0, 28, 56, 84], true, true));
         let init = d.init.as_deref().expect("the shipped weights");
         assert_eq!(init, smf_core::workspace_root().join("weights/dinov2_vit_s_synthetic.safetensors"));
         assert!(init.is_file(), "{init:?}");
@@ -749,14 +749,14 @@ mod tests {
         assert!(err.contains(&format!("pretrain.data.textures = {}: no such directory (from {})", rig.join("no_textures").display(), config_file::default_path().display())), "{err}");
     }
 
-    /// The main job writes its cadences as fractions: 64 steps resolve to the integers it always
-    /// ran with, and a 2000-step run extending it keeps their place in the run.
+    /// The main job writes its cadences as fractions: its 112 steps resolve to the integers it
+    /// runs with, and a 2000-step run extending it keeps their place in the run.
     #[test]
     fn the_main_jobs_cadences_are_fractions_of_its_steps() {
         let cadences = |f: &StageConfig| (f.every().eval, f.every().checkpoint, f.occlusion_ramp(), f.schedule.milestone_steps(f.steps)[0].0);
         let d = TrainConfig::load(None).unwrap();
         let f = d.finetune.as_ref().unwrap();
-        assert_eq!((f.steps, cadences(f), f.every().log), (64, (0, 32, 40, 48), 2));
+        assert_eq!((f.steps, cadences(f), f.every().log), (112, (0, 56, 70, 84), 2));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("long.toml");
         std::fs::write(&p, "extends = \"default\"\n[finetune]\nsteps = 2000\n").unwrap();

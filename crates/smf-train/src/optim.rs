@@ -219,5 +219,36 @@ pub fn for_network(cfg: &crate::TrainConfig, net: &crate::network::TrainNet) -> 
         .enumerate()
         .map(|(i, m)| Group { name: format!("group{i}"), lr_mult: *m, weight_decay: cfg.optim.weight_decay })
         .collect();
-    AdamW::new(cfg.optim.clone(), groups, net.trainable())
+    let params = net.trainable();
+    if let Some((name, _, group)) = params.iter().find(|(_, _, g)| *g >= cfg.group_lr_mult.len()) {
+        let n = cfg.group_lr_mult.len();
+        return Err(Error::invalid(
+            format!("group_lr_mult = {:?}", cfg.group_lr_mult),
+            format!("model {:?} puts {name} in parameter group {group}, but group_lr_mult has {n} multiplier(s): give one per group, e.g. group_lr_mult = {:?}", cfg.model, vec![1.0; group + 1]),
+        ));
+    }
+    AdamW::new(cfg.optim.clone(), groups, params)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use smf_stereo::refine::RefineConfig;
+    use smf_stereo::StereoConfig;
+
+    /// A network whose refinement has its own parameter group needs a multiplier for it: too few
+    /// is an error naming `group_lr_mult`, the model, the group and the fix.
+    #[test]
+    fn a_parameter_group_without_a_multiplier_is_named() {
+        let mut net_cfg = StereoConfig::preset("tiny").unwrap();
+        net_cfg.refine = Some(RefineConfig { channels: 4, dilations: vec![1], group: Some(2) });
+        let net = crate::network::TrainNet::new(&net_cfg, tch::Device::Cpu).unwrap();
+        let mut cfg = crate::TrainConfig::paper_defaults().unwrap();
+        cfg.model = "tiny_refine".into();
+        cfg.group_lr_mult = vec![1.0, 1.0];
+        let err = for_network(&cfg, &net).unwrap_err().to_string();
+        assert!(err.contains("group_lr_mult = [1.0, 1.0]") && err.contains("\"tiny_refine\" puts refine.") && err.contains("group 2") && err.contains("group_lr_mult = [1.0, 1.0, 1.0]"), "{err}");
+        cfg.group_lr_mult = vec![1.0, 1.0, 1.0];
+        assert!(for_network(&cfg, &net).is_ok());
+    }
 }
