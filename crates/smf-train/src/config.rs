@@ -820,7 +820,7 @@ mod tests {
             ("[finetune]\nteacher = { enabled = false }", "finetune.self_training needs fine-tuning with a teacher"),
             ("[losses.weights]\nteacher = 0.0", "which [losses.weights] teacher = 0 never uses"),
             ("[finetune.self_training]\nrounds = []", "finetune.self_training.rounds is empty"),
-            ("[finetune.self_training]\nrounds = [64]", "not before the stage's end (64 steps)"),
+            ("[finetune.self_training]\nrounds = [112]", "not before the stage's end (112 steps)"),
         ] {
             std::fs::write(&p, format!("extends = \"default\"\n{text}\n")).unwrap();
             let err = TrainConfig::load(Some(&p)).unwrap_err().to_string();
