@@ -60,9 +60,8 @@ impl Arbitration {
     }
 }
 
-/// `[B, 3, H, W]` or `[3, H, W]` RGB in 0..1 → `[B, H, W]` int64 grey 0..255 exactly as OpenCV's
-/// `BGR2GRAY` of the 8-bit image: `(4899 R + 9617 G + 1868 B + 2¹³) >> 14` (0.299, 0.587, 0.114).
-pub fn grey(rgb: &Tensor, what: &str) -> Result<Tensor> {
+/// `[B, 3, H, W]` or `[3, H, W]` RGB → `[B, 3, H, W]`; another shape is an error naming `what`.
+fn batched_rgb(rgb: &Tensor, what: &str) -> Result<Tensor> {
     let x = match rgb.dim() {
         3 => rgb.f_unsqueeze(0)?,
         4 => rgb.shallow_clone(),
@@ -71,6 +70,13 @@ pub fn grey(rgb: &Tensor, what: &str) -> Result<Tensor> {
     if x.size()[1] != 3 {
         return Err(Error::shape(what, "3 channels (RGB)", x.size()));
     }
+    Ok(x)
+}
+
+/// `[B, 3, H, W]` or `[3, H, W]` RGB in 0..1 → `[B, H, W]` int64 grey 0..255 exactly as OpenCV's
+/// `BGR2GRAY` of the 8-bit image: `(4899 R + 9617 G + 1868 B + 2¹³) >> 14` (0.299, 0.587, 0.114).
+pub fn grey(rgb: &Tensor, what: &str) -> Result<Tensor> {
+    let x = batched_rgb(rgb, what)?;
     let u8s = (x.f_to_kind(Kind::Double)? * 255.0).f_round()?.f_clamp(0.0, 255.0)?.f_to_kind(Kind::Int64)?;
     let weights = Tensor::f_from_slice(&[4899i64, 9617, 1868])?.f_to_device(x.device())?.f_view([1, 3, 1, 1])?;
     Ok(((u8s * weights).f_sum_dim_intlist(1, false, Kind::Int64)? + (1i64 << 13)).f_bitwise_right_shift_tensor_scalar(14)?)
@@ -280,14 +286,7 @@ pub fn arbitrate_exact(left: &Tensor, right: &Tensor, d_net: &Tensor, fill: &Ten
 /// `[B, 3, H, W]` or `[3, H, W]` RGB in 0..1 → the grey levels of [`grey`] on a plain buffer
 /// (`[B, H, W]` row-major) and that size; a non-finite value is refused.
 fn grey_levels(rgb: &Tensor, what: &str) -> Result<(Vec<u8>, [usize; 3])> {
-    let x = match rgb.dim() {
-        3 => rgb.f_unsqueeze(0)?,
-        4 => rgb.shallow_clone(),
-        _ => return Err(Error::shape(what, "[B, 3, H, W] or [3, H, W]", rgb.size())),
-    };
-    if x.size()[1] != 3 {
-        return Err(Error::shape(what, "3 channels (RGB)", x.size()));
-    }
+    let x = batched_rgb(rgb, what)?;
     let s: Vec<usize> = x.size().iter().map(|&n| n as usize).collect();
     let v = Vec::<f64>::try_from(x.f_to_device(tch::Device::Cpu)?.f_to_kind(Kind::Double)?.f_contiguous()?.f_flatten(0, -1)?)?;
     if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
