@@ -13,12 +13,72 @@ fn field(line: &str, key: &str) -> f64 {
     v.parse().unwrap_or_else(|_| panic!("{key}={v} in {line}"))
 }
 
+/// Which of the smoke cases a test takes: the tests share the list so that the two test threads
+/// run them side by side (each case at one libtorch thread, each test with its own worker); the
+/// emulated bf16 cases are the slowest, one test each.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Part {
+    /// The foundation models, the volumes, the hourglass and CFNet.
+    Blocks,
+    /// The whole SMFormer, its training step and the ONNX route.
+    Network,
+    /// The mixed-precision twin of the foundation model.
+    Bf16Vfm,
+    /// The mixed-precision twin of the whole SMFormer.
+    Bf16Network,
+    /// The mixed-precision twin of the training step.
+    Bf16TrainStep,
+}
+
+fn part(case: &Case) -> Part {
+    match case {
+        Case::Bf16(inner) => match part(inner) {
+            Part::Blocks => Part::Bf16Vfm,
+            _ if matches!(**inner, Case::TrainStep { .. }) => Part::Bf16TrainStep,
+            _ => Part::Bf16Network,
+        },
+        Case::SmFormer { .. } | Case::TrainStep { .. } | Case::Onnx { .. } => Part::Network,
+        _ => Part::Blocks,
+    }
+}
+
 #[test]
-fn every_reference_kind_runs_side_by_side_on_the_same_weights() {
-    let opts = BenchOptions { n: 2, warmup: 1, threads: 1, ..Default::default() };
+fn the_blocks_run_side_by_side_on_the_same_weights() {
+    every_case_of(Part::Blocks);
+}
+
+#[test]
+fn the_whole_network_runs_side_by_side_on_the_same_weights() {
+    every_case_of(Part::Network);
+}
+
+#[test]
+fn the_mixed_precision_foundation_model_runs_side_by_side() {
+    every_case_of(Part::Bf16Vfm);
+}
+
+#[test]
+fn the_mixed_precision_network_runs_side_by_side() {
+    every_case_of(Part::Bf16Network);
+}
+
+#[test]
+fn the_mixed_precision_training_step_runs_side_by_side() {
+    every_case_of(Part::Bf16TrainStep);
+}
+
+/// Every smoke case of `which` against its reference: the line parses, its ratio is
+/// smf_ms / torch_ms, and the outputs agree within the case's tolerance.
+fn every_case_of(which: Part) {
+    // the emulated bf16 cases once, with no warm-up: a timing is all the line needs
+    let bf16 = matches!(which, Part::Bf16Vfm | Part::Bf16Network | Part::Bf16TrainStep);
+    let (n, warmup) = if bf16 { (1, 0) } else { (2, 1) };
+    let opts = BenchOptions { n, warmup, threads: 1, ..Default::default() };
     let mut worker = TorchWorker::start().expect("worker");
     let root = tempfile::tempdir().unwrap();
-    for case in smoke_cases() {
+    let cases: Vec<Case> = smoke_cases().into_iter().filter(|c| part(c) == which).collect();
+    assert!(!cases.is_empty(), "{which:?} takes no smoke case");
+    for case in cases {
         let line = run_case(&case, &mut worker, &root.path().join(case.name()), &opts).unwrap_or_else(|e| panic!("{}: {e}", case.name()));
         let text = line.to_string();
         println!("{text}");

@@ -230,24 +230,24 @@ fn throughput(stdout: &str) -> std::collections::HashMap<String, f64> {
     line.split_whitespace().map(|kv| kv.split_once('=').unwrap()).map(|(k, v)| (k.to_string(), v.parse().unwrap())).collect()
 }
 
-/// A sequence of frames (two folders of 500 Motorcycle crops sliding across the image) runs
+/// A sequence of frames (two folders of 250 Motorcycle crops sliding across the image) runs
 /// through the pipelined reader / network / writer, writes every frame, prints the throughput
-/// summary, and its peak memory after 500 frames is that after 100 (flat, no growth per frame).
+/// summary, and its peak memory after 250 frames is that after 50 (flat, no growth per frame).
 #[test]
-fn a_500_frame_sequence_streams_with_flat_memory_and_a_throughput_summary() {
+fn a_250_frame_sequence_streams_with_flat_memory_and_a_throughput_summary() {
     let dir = scratch().join("sequence");
     let m = motorcycle();
     let (left, right) = (read_image(m.join("im0.png")).unwrap(), read_image(m.join("im1.png")).unwrap());
-    for side in ["L", "R", "L100", "R100"] {
+    for side in ["L", "R", "L50", "R50"] {
         std::fs::create_dir_all(dir.join(side)).unwrap();
     }
-    for i in 0..500 {
-        let crop = Crop { x: 200 + (i % 250), y: 150 + (i / 250) * 40, width: 96, height: 64 };
+    for i in 0..250 {
+        let crop = Crop { x: 200 + (i % 125) * 2, y: 150 + (i / 125) * 40, width: 96, height: 64 };
         for (img, side) in [(&left, "L"), (&right, "R")] {
             let frame = img.crop(crop).unwrap();
             write_png8(dir.join(side).join(format!("f{i:04}.png")), &frame).unwrap();
-            if i < 100 {
-                write_png8(dir.join(format!("{side}100")).join(format!("f{i:04}.png")), &frame).unwrap();
+            if i < 50 {
+                write_png8(dir.join(format!("{side}50")).join(format!("f{i:04}.png")), &frame).unwrap();
             }
         }
     }
@@ -256,10 +256,10 @@ fn a_500_frame_sequence_streams_with_flat_memory_and_a_throughput_summary() {
         let (stdout, _) = ok(&["infer", "--left", s(&dir.join(l)), "--right", s(&dir.join(r)), "--out", s(&dir.join(out)), "--checkpoint", s(&ck), "--device", "cpu", "--max-disp", "96"]);
         throughput(&stdout)
     };
-    let short = run("L100", "R100", "out100");
+    let short = run("L50", "R50", "out50");
     let long = run("L", "R", "out");
-    assert_eq!((short["pairs"], long["pairs"]), (100.0, 500.0));
-    assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 500);
+    assert_eq!((short["pairs"], long["pairs"]), (50.0, 250.0));
+    assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 250);
     assert!(long["fps"] > 0.0 && long["p95_ms"] >= long["p50_ms"] && long["p50_ms"] > 0.0, "{long:?}");
     assert!(long["peak_rss_mb"] > 0.0 && long["peak_rss_mb"] <= short["peak_rss_mb"] * 1.1 + 32.0, "memory grew: {short:?} -> {long:?}");
 }

@@ -60,9 +60,13 @@ fn words(line: &str) -> Vec<String> {
     out
 }
 
+/// libtorch threads of the rig's commands: the walk-through is one long test that runs alone, so
+/// it takes both cores where the other tests of the crate take one each.
+const RIG_THREADS: i32 = 2;
+
 /// Run `smf` (argv without the leading `smf`) in `dir`; require success; (stdout, stderr).
 fn run_in(dir: &Path, argv: &[String]) -> (String, String) {
-    let o = Command::new(BIN).args(argv).current_dir(dir).env("OMP_NUM_THREADS", THREADS.to_string()).output().unwrap();
+    let o = Command::new(BIN).args(argv).current_dir(dir).env("OMP_NUM_THREADS", RIG_THREADS.to_string()).output().unwrap();
     let (out, err) = (stdout(&o), stderr(&o));
     assert!(o.status.success(), "smf {argv:?} in {} failed:\n{err}", dir.display());
     (out, err)

@@ -28,7 +28,12 @@ fn official_cfnet_state_dict_loads_strictly_and_reproduces_pytorch() {
     // PyTorch's outputs at this machine's default thread count and at 1 and 4 (a workstation's
     // count differs from this machine's); how far they move among themselves bounds ours
     let counts = [default_threads, 1, 4];
-    let refs: Vec<Checkpoint> = counts.iter().map(|t| reference(&dir.path().join(format!("threads{t}")), *t)).collect();
+    // the three PyTorch processes at once: their outputs depend on their own thread counts only
+    let root = dir.path();
+    let refs: Vec<Checkpoint> = std::thread::scope(|sc| {
+        let runs: Vec<_> = counts.iter().map(|t| sc.spawn(move || reference(&root.join(format!("threads{t}")), *t))).collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
     let spread = Spread::between(&refs.iter().collect::<Vec<_>>());
     let io = &refs[0];
 

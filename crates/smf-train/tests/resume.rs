@@ -24,7 +24,10 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     ONE_RUN_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn run(cfg: TrainConfig, resume: bool, max: Option<u64>, cpu: &CpuInfo) -> Vec<smf_train::StageReport> {
+/// One run at a time leaves a core idle at the shared config's one thread: these runs take two
+/// (the uninterrupted and the resumed runs at the same count, so their arithmetic is the same).
+fn run(mut cfg: TrainConfig, resume: bool, max: Option<u64>, cpu: &CpuInfo) -> Vec<smf_train::StageReport> {
+    cfg.threads = 2;
     let opts = RunOptions { resume, quiet: true, max_steps_this_run: max };
     Trainer::new_for_cpu(cfg, opts, Arc::new(AtomicBool::new(false)), cpu).unwrap().run().unwrap()
 }
@@ -102,14 +105,11 @@ fn self_training_resumes_exactly() {
     let _one = serial();
     let tmp = tempfile::tempdir().unwrap();
     let scene = tmp.path().join("scene");
-    std::fs::create_dir_all(&scene).unwrap();
     let root = smf_core::workspace_root().join("data/motorcycle");
-    for f in ["im0.png", "im1.png", "calib.txt", "disp0GT.pfm"] {
-        std::fs::copy(root.join(f), scene.join(f)).unwrap();
-    }
+    let (w, h) = crop_scene(&root, &scene);
     // a teacher map with a value on the left half of each row, holes elsewhere
-    let teacher: Vec<f32> = (0..741 * 500).map(|i| if i % 741 < 370 { 30.0 } else { f32::INFINITY }).collect();
-    smf_data::formats::write_disparity(scene.join("im0.sgbm.pfm"), &smf_data::DisparityMap::from_values(741, 500, teacher)).unwrap();
+    let teacher: Vec<f32> = (0..w * h).map(|i| if i % w < w / 2 { 30.0 } else { f32::INFINITY }).collect();
+    smf_data::formats::write_disparity(scene.join("im0.sgbm.pfm"), &smf_data::DisparityMap::from_values(w, h, teacher)).unwrap();
     // the runs go into `tmp` (where their folders are looked at after), not resume_is_exact's own folder
     let in_tmp = |line: &str| match line.strip_prefix("out_dir = \"") {
         Some(p) => format!("out_dir = \"{}\"", tmp.path().join(std::path::Path::new(p.trim_end_matches('"')).file_name().unwrap()).display()),
@@ -129,6 +129,22 @@ fn self_training_resumes_exactly() {
         let rounds: Vec<_> = std::fs::read_dir(tmp.path().join(run).join("self_training")).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(rounds.len(), 2, "{run}: {rounds:?}");
     }
+}
+
+/// A 320×224 crop of the Middlebury scene `root` (views, ground truth, calibration with its size)
+/// in `scene`: each round labels the whole pair, so a smaller scene keeps the test short.
+fn crop_scene(root: &std::path::Path, scene: &std::path::Path) -> (usize, usize) {
+    use smf_data::formats::{read_disparity, read_image, write_disparity, write_png8};
+    let c = smf_data::Crop { x: 300, y: 140, width: 320, height: 224 };
+    std::fs::create_dir_all(scene).unwrap();
+    for f in ["im0.png", "im1.png"] {
+        write_png8(scene.join(f), &read_image(root.join(f)).unwrap().crop(c).unwrap()).unwrap();
+    }
+    write_disparity(scene.join("disp0GT.pfm"), &read_disparity(root.join("disp0GT.pfm")).unwrap().crop(c).unwrap()).unwrap();
+    let calib = std::fs::read_to_string(root.join("calib.txt")).unwrap();
+    let calib = calib.replace("width=741", &format!("width={}", c.width)).replace("height=500", &format!("height={}", c.height));
+    std::fs::write(scene.join("calib.txt"), calib).unwrap();
+    (c.width, c.height)
 }
 
 /// Both stages in bf16: this machine's CPU is refused unless it has native bf16 (naming the
