@@ -86,11 +86,13 @@ fn run_cells(cells: &[Cell], tests: &[(&str, &str)], python: bool) -> Result<()>
     let mut failed = Vec::new();
     for cell in cells {
         println!("matrix: {cell}");
-        for (package, target) in tests {
+        for target in targets(tests) {
+            // `--workspace`, not `-p`: the suite's feature set, so nothing is rebuilt (a `-p`
+            // build resolves features for that package alone and recompiled 1.5 minutes a target)
             let mut cmd = crate::cargo();
-            cmd.args(["test", "--release", "-q", "-p", package, "--test", target]);
+            cmd.args(["test", "--release", "-q", "--workspace", "--test", target]);
             if !status(cell, &mut cmd) {
-                failed.push(format!("{cell}: cargo test -p {package} --test {target}"));
+                failed.push(format!("{cell}: cargo test --release --workspace --test {target}"));
             }
         }
         if python {
@@ -106,6 +108,18 @@ fn run_cells(cells: &[Cell], tests: &[(&str, &str)], python: bool) -> Result<()>
     }
     println!("matrix: {} cell(s) x {} test target(s) passed", cells.len(), tests.len() + usize::from(python));
     Ok(())
+}
+
+/// The distinct test target names of `tests`, in order: `--workspace --test <name>` runs every
+/// package's target of that name (smf-vfm's and smf-losses' `parity` in one command).
+fn targets<'a>(tests: &[(&str, &'a str)]) -> Vec<&'a str> {
+    let mut names = Vec::new();
+    for (_, t) in tests {
+        if !names.contains(t) {
+            names.push(*t);
+        }
+    }
+    names
 }
 
 fn status(cell: &Cell, cmd: &mut Command) -> bool {
@@ -138,6 +152,12 @@ mod tests {
         assert_eq!(full(AVX2).len(), 4);
         assert_eq!(full(AVX512).len(), 6);
         assert!(full(AVX512).contains(&Cell { capability: "avx512", threads: 1 }));
+    }
+
+    #[test]
+    fn each_target_name_runs_once_for_every_package_that_has_it() {
+        assert_eq!(targets(&NUMERICAL).len(), NUMERICAL.len() - 1, "parity is smf-vfm's and smf-losses'");
+        assert_eq!(targets(&CHEAP), ["predictor_tiny", "cfnet_official", "infer"]);
     }
 
     #[test]
