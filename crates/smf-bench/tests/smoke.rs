@@ -32,10 +32,10 @@ enum Part {
 
 fn part(case: &Case) -> Part {
     match case {
-        Case::Bf16(inner) => match part(inner) {
-            Part::Blocks => Part::Bf16Vfm,
-            _ if matches!(**inner, Case::TrainStep { .. }) => Part::Bf16TrainStep,
-            _ => Part::Bf16Network,
+        Case::Bf16(inner) => match **inner {
+            Case::TrainStep { .. } => Part::Bf16TrainStep,
+            Case::SmFormer { .. } => Part::Bf16Network,
+            _ => Part::Bf16Vfm,
         },
         Case::SmFormer { .. } | Case::TrainStep { .. } | Case::Onnx { .. } => Part::Network,
         _ => Part::Blocks,
@@ -70,15 +70,14 @@ fn the_mixed_precision_training_step_runs_side_by_side() {
 /// Every smoke case of `which` against its reference: the line parses, its ratio is
 /// smf_ms / torch_ms, and the outputs agree within the case's tolerance.
 fn every_case_of(which: Part) {
-    // the emulated bf16 cases once, with no warm-up: a timing is all the line needs
-    let bf16 = matches!(which, Part::Bf16Vfm | Part::Bf16Network | Part::Bf16TrainStep);
-    let (n, warmup) = if bf16 { (1, 0) } else { (2, 1) };
-    let opts = BenchOptions { n, warmup, threads: 1, ..Default::default() };
     let mut worker = TorchWorker::start().expect("worker");
     let root = tempfile::tempdir().unwrap();
     let cases: Vec<Case> = smoke_cases().into_iter().filter(|c| part(c) == which).collect();
     assert!(!cases.is_empty(), "{which:?} takes no smoke case");
     for case in cases {
+        // a mixed-precision case (emulated bf16 here) once, with no warm-up: a timing is all the line needs
+        let (n, warmup) = if case.fp32_twin().is_some() { (1, 0) } else { (2, 1) };
+        let opts = BenchOptions { n, warmup, threads: 1, ..Default::default() };
         let line = run_case(&case, &mut worker, &root.path().join(case.name()), &opts).unwrap_or_else(|e| panic!("{}: {e}", case.name()));
         let text = line.to_string();
         println!("{text}");
