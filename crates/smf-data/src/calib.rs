@@ -37,6 +37,30 @@ impl Calibration {
         self.baseline * self.f / (d + self.doffs)
     }
 
+    /// The calibration of the `crop` of this pair: the principal points move by the crop's corner
+    /// and the size becomes the crop's; the disparity bounds and the rest stay.
+    pub fn cropped(&self, crop: crate::Crop) -> Self {
+        let (x, y) = (crop.x as f64, crop.y as f64);
+        Self { cx0: self.cx0 - x, cx1: self.cx1 - x, cy: self.cy - y, width: Some(crop.width), height: Some(crop.height), ..self.clone() }
+    }
+
+    /// The text of a Middlebury `calib.txt` holding these values (the keys [`Self::parse`] reads;
+    /// the optional ones only when set), so that `parse(to_text())` gives them back.
+    pub fn to_text(&self) -> String {
+        let (f, cy) = (self.f, self.cy);
+        let mut text = format!("cam0=[{f} 0 {}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {}; 0 {f} {cy}; 0 0 1]\ndoffs={}\nbaseline={}\n", self.cx0, self.cx1, self.doffs, self.baseline);
+        let optional = [("width", self.width.map(|v| v as f64)), ("height", self.height.map(|v| v as f64)), ("ndisp", self.ndisp.map(f64::from)), ("vmin", self.vmin), ("vmax", self.vmax)];
+        for (key, value) in optional.into_iter().filter_map(|(k, v)| Some((k, v?))) {
+            text.push_str(&format!("{key}={value}\n"));
+        }
+        text
+    }
+
+    /// Write [`Self::to_text`] to `path` (atomically: a reader never sees half a file).
+    pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
+        smf_core::fs::atomic_write(path, self.to_text().as_bytes())
+    }
+
     /// Read `calib.txt`.
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
@@ -101,6 +125,21 @@ mod tests {
         assert_eq!((c.width, c.height, c.ndisp), (Some(2964), Some(1988), Some(280)));
         // Z = 193.001 * 3997.684 / (100 + 131.111)
         assert!((c.depth_mm(100.0) - 193.001 * 3997.684 / 231.111).abs() < 1e-9);
+    }
+
+    /// A crop of the real Motorcycle calibration: the principal points follow the crop's corner,
+    /// the depth of a disparity is unchanged, and the text reads back to the same values.
+    #[test]
+    fn a_crop_shifts_the_principal_point_and_round_trips_through_its_text() {
+        let c = Calibration::read(smf_core::workspace_root().join("data/motorcycle/calib.txt")).unwrap();
+        let k = c.cropped(crate::Crop { x: 300, y: 140, width: 320, height: 224 });
+        assert_eq!((k.cx0, k.cx1, k.cy), (c.cx0 - 300.0, c.cx1 - 300.0, c.cy - 140.0));
+        assert_eq!((k.width, k.height, k.ndisp, k.vmin, k.vmax), (Some(320), Some(224), c.ndisp, c.vmin, c.vmax));
+        assert_eq!((k.f, k.doffs, k.baseline, k.depth_mm(30.0)), (c.f, c.doffs, c.baseline, c.depth_mm(30.0)));
+        assert_eq!(Calibration::parse(&k.to_text()).unwrap(), k);
+        let bare = Calibration { width: None, height: None, ndisp: None, vmin: None, vmax: None, ..c };
+        assert!(!bare.to_text().contains("width"), "{}", bare.to_text());
+        assert_eq!(Calibration::parse(&bare.to_text()).unwrap(), bare);
     }
 
     #[test]

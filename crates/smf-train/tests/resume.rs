@@ -132,7 +132,7 @@ fn self_training_resumes_exactly() {
 }
 
 /// A 320×224 crop of the Middlebury scene `root` (views, ground truth, calibration with its size)
-/// in `scene`: each round labels the whole pair, so a smaller scene keeps the test short.
+/// in `scene` (the principal point follows the crop): each round labels the whole pair, so a smaller scene keeps the test short.
 fn crop_scene(root: &std::path::Path, scene: &std::path::Path) -> (usize, usize) {
     use smf_data::formats::{read_disparity, read_image, write_disparity, write_png8};
     let c = smf_data::Crop { x: 300, y: 140, width: 320, height: 224 };
@@ -141,9 +141,7 @@ fn crop_scene(root: &std::path::Path, scene: &std::path::Path) -> (usize, usize)
         write_png8(scene.join(f), &read_image(root.join(f)).unwrap().crop(c).unwrap()).unwrap();
     }
     write_disparity(scene.join("disp0GT.pfm"), &read_disparity(root.join("disp0GT.pfm")).unwrap().crop(c).unwrap()).unwrap();
-    let calib = std::fs::read_to_string(root.join("calib.txt")).unwrap();
-    let calib = calib.replace("width=741", &format!("width={}", c.width)).replace("height=500", &format!("height={}", c.height));
-    std::fs::write(scene.join("calib.txt"), calib).unwrap();
+    smf_data::Calibration::read(root.join("calib.txt")).unwrap().cropped(c).write(scene.join("calib.txt")).unwrap();
     (c.width, c.height)
 }
 

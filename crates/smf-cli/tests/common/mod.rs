@@ -39,20 +39,7 @@ pub fn write_crop(dir: &Path, crop: Crop) -> Pair {
         write_png8(dir.join(dst), &read_image(m.join(src)).unwrap().crop(crop).unwrap()).unwrap();
     }
     write_disparity(dir.join("gt.pfm"), &read_disparity(m.join("disp0GT.pfm")).unwrap().crop(crop).unwrap()).unwrap();
-    let c = Calibration::read(m.join("calib.txt")).unwrap();
-    let (x, y) = (crop.x as f64, crop.y as f64);
-    let text = format!(
-        "cam0=[{f} 0 {cx0}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx1}; 0 {f} {cy}; 0 0 1]\ndoffs={d}\nbaseline={b}\nwidth={w}\nheight={h}\nndisp=68\n",
-        f = c.f,
-        cx0 = c.cx0 - x,
-        cx1 = c.cx1 - x,
-        cy = c.cy - y,
-        d = c.doffs,
-        b = c.baseline,
-        w = crop.width,
-        h = crop.height
-    );
-    std::fs::write(dir.join("calib.txt"), text).unwrap();
+    Calibration::read(m.join("calib.txt")).unwrap().cropped(crop).write(dir.join("calib.txt")).unwrap();
     let file = |name: &str| dir.join(name);
     Pair { dir: dir.to_path_buf(), crop, left: file("left.png"), right: file("right.png"), gt: file("gt.pfm"), calib: file("calib.txt") }
 }
