@@ -45,11 +45,12 @@ pub fn default_cases(cuda: bool, bf16: bool) -> Vec<Case> {
 }
 
 /// Issue 37's lines on the whole Motorcycle pair (CPU; ours alone): the shipped network, the main
-/// job's output (`--fill-occlusions --fill-with .sgbm.pfm --arbitrate`), and the weighted median
-/// and the census arbitration each by its fast and its exact path.
+/// job's output (`--fill-occlusions --fill-with .sgbm.pfm --arbitrate`) by each check (`--check
+/// left-right`, `left-right-shared`, `single-pass`), and the weighted median and the census
+/// arbitration each by its fast and its exact path.
 pub fn motorcycle_cases() -> Vec<Case> {
     use crate::case::Work;
-    [Work::Network, Work::MainJob, Work::WeightedMedian { exact: false }, Work::WeightedMedian { exact: true }, Work::Census { exact: false }, Work::Census { exact: true }].into_iter().map(Case::Motorcycle).collect()
+    [Work::Network, Work::MainJob, Work::MainJobShared, Work::MainJobSinglePass, Work::WeightedMedian { exact: false }, Work::WeightedMedian { exact: true }, Work::Census { exact: false }, Work::Census { exact: true }].into_iter().map(Case::Motorcycle).collect()
 }
 
 /// Small versions of every kind with a reference, for the harness's end-to-end test.

@@ -11,7 +11,8 @@ use anyhow::{Context, Result};
 use smf_core::census::Arbitration;
 use smf_data::teacher::{clamp_to, read_classical_map, teacher_path};
 use smf_data::Dataset;
-use smf_stereo::{Aids, GuidanceConfig, Hints, Tensor};
+use smf_stereo::predictor::SINGLE_PASS_MAX_SIGMA;
+use smf_stereo::{Aids, FailCheck, GuidanceConfig, Hints, Tensor};
 use std::path::PathBuf;
 
 /// The classical-aid flags of `smf infer` and `smf eval`.
@@ -35,6 +36,17 @@ pub struct ClassicalArgs {
     /// ([`smf_core::census::arbitrate`]); then the fill and the weighted median as without.
     #[arg(long, requires_all = ["fill_occlusions", "fill_with"])]
     pub arbitrate: bool,
+    /// With --fill-occlusions: how the pixels to fill are found. `left-right` (the default): the
+    /// network's own left-right check at 1 px, one more whole pass on the flipped pair.
+    /// `left-right-shared`: the same check against a right view made from the left pass's
+    /// features (the cost-volume head runs twice, the backbone and the pyramid once).
+    /// `single-pass`: no second pass; a pixel fails where its match leaves the view or the
+    /// network's spread σ is above --max-sigma.
+    #[arg(long, value_enum, value_name = "CHECK", requires = "fill_occlusions")]
+    pub check: Option<CheckKind>,
+    /// With --check single-pass: the largest spread σ (px) of the network's final stage a kept pixel may have.
+    #[arg(long, value_name = "PX", requires = "check")]
+    pub max_sigma: Option<f64>,
     /// Guide the network with the disparity map next to each left image named `<stem><SUFFIX>`
     /// (e.g. `.sgbm.pfm`, written by `smf teacher`): its cost volumes are sharpened around the
     /// map's values (guided stereo matching); holes (inf, 0, negative) leave a pixel unguided.
@@ -48,7 +60,32 @@ pub struct ClassicalArgs {
     pub guidance_c: f64,
 }
 
+/// The values of `--check`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CheckKind {
+    /// The left-right check (a second pass).
+    LeftRight,
+    /// The left-right check against the right view from the left pass's features (the head runs twice, the rest once).
+    LeftRightShared,
+    /// The network's spread σ and the view's edge (one pass).
+    SinglePass,
+}
+
 impl ClassicalArgs {
+    /// The occlusion check the flags ask for, checked.
+    pub fn check(&self) -> Result<FailCheck> {
+        let check = match self.check {
+            Some(CheckKind::LeftRight | CheckKind::LeftRightShared) if self.max_sigma.is_some() => {
+                anyhow::bail!("--max-sigma belongs to --check single-pass");
+            }
+            None | Some(CheckKind::LeftRight) => FailCheck::LeftRight,
+            Some(CheckKind::LeftRightShared) => FailCheck::LeftRightShared,
+            Some(CheckKind::SinglePass) => FailCheck::SinglePass { max_sigma: self.max_sigma.unwrap_or(SINGLE_PASS_MAX_SIGMA) },
+        };
+        check.validate("--max-sigma")?;
+        Ok(check)
+    }
+
     /// The guidance numbers, checked.
     pub fn config(&self) -> Result<GuidanceConfig> {
         let cfg = GuidanceConfig { k: self.guidance_k, c: self.guidance_c };
@@ -75,7 +112,7 @@ impl ClassicalArgs {
             Ok(Some(m.tensor()?))
         };
         let hints = map("--hints", &self.hints)?.map(|t| Hints::new(&t, self.config()?).map_err(anyhow::Error::from)).transpose()?;
-        Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)?, arbitrate: self.arbitrate.then(Arbitration::default) })
+        Ok(Aids { hints, fill_with: map("--fill-with", &self.fill_with)?, arbitrate: self.arbitrate.then(Arbitration::default), check: self.check()? })
     }
 
     /// The classical map of every pair of `ds` each flag reads (`--fill-with`, `--hints`): inputs
@@ -97,6 +134,11 @@ impl ClassicalArgs {
         }
         if self.arbitrate {
             s.push_str(" (census-arbitrated)");
+        }
+        match self.check() {
+            Ok(FailCheck::SinglePass { max_sigma }) => s.push_str(&format!(", single-pass check (sigma <= {max_sigma} px)")),
+            Ok(FailCheck::LeftRightShared) => s.push_str(", left-right check from shared features"),
+            _ => {}
         }
         if let Some(h) = &self.hints {
             s.push_str(&format!(", guided by {h} hints (k={}, c={})", self.guidance_k, self.guidance_c));

@@ -211,6 +211,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         outputs.extend((0..n).filter_map(|i| ds.files(i)).map(|f| ("--save".to_string(), dir.join(format!("{}.pfm", f.name)))));
     }
     let mut inputs = crate::outputs::inputs_of(ds.as_ref(), model_args.checkpoint.as_deref());
+    a.classical.check()?; // a bad --max-sigma before the network loads
     inputs.extend(a.classical.inputs(ds.as_ref()));
     crate::outputs::check_distinct(&inputs, &outputs)?;
     let predictor = model::predictor(&model_args)?;

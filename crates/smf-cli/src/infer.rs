@@ -274,6 +274,7 @@ fn output_files(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Vec<(String, Pa
 /// calibration, checkpoint), before anything is read or computed.
 fn check_outputs(a: &InferArgs, t: &Targets, ds: &dyn Dataset) -> Result<()> {
     let mut inputs = crate::outputs::inputs_of(ds, a.model.checkpoint.as_deref());
+    a.classical.check()?; // a bad --max-sigma before the network loads
     inputs.extend(a.classical.inputs(ds));
     crate::outputs::check_distinct(&inputs, &output_files(a, t, ds))
 }

@@ -31,7 +31,9 @@ pub fn estimate_bytes(cfg: &StereoConfig, width: usize, height: usize) -> f64 {
         Some(EncoderConfig::Dinov2(d) | EncoderConfig::DepthAnythingV2(d)) => (1.0, d.num_heads as f64, d.patch_size as f64, d.embed_dim as f64),
         None => (0.0, 0.0, 16.0, 0.0),
     };
-    let tokens = pixels / (patch * patch);
+    // the backbone's grid: a coarser `grid_stride` than the paper's 16 has (16 / stride)² of the tokens
+    let stride = cfg.backbone.as_ref().map_or(16.0, |b| b.grid_stride as f64);
+    let tokens = pixels / (patch * patch) * (16.0 / stride).powi(2);
     // both views; scores, bias and softmax output alive together: ~6 float copies per entry
     let attention = global * heads * tokens * tokens * 4.0 * 6.0;
     let backbone = 2.0 * tokens * dim * 4.0 * 12.0;

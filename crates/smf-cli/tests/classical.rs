@@ -82,3 +82,49 @@ fn eval_scores_the_filled_map_and_label_free_refuses_the_aids() {
     assert!(!o.status.success() && stderr(&o).contains("--fill-occlusions"), "--fill-with alone is a usage error: {}", stderr(&o));
     fails(&[&args[..], &["--label-free", "--fill-occlusions"]].concat(), &["--label-free", "--fill-occlusions"]);
 }
+
+/// `--check`: `single-pass` (σ at --max-sigma, default the library's) and `left-right-shared`
+/// write the library's maps, `smf eval`'s table says which check ran, and a misplaced or bad
+/// --max-sigma is refused naming the flag.
+#[test]
+fn the_check_flags_write_the_library_s_maps_and_bad_ones_are_named() {
+    let (pair, ck) = (small_pair(), checkpoints());
+    let dir = scratch().join("checks");
+    std::fs::create_dir_all(&dir).unwrap();
+    let args = |out: &str| ["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--checkpoint", s(&ck.plain), "--device", "cpu", "--fill-occlusions", "--out"].map(str::to_string).into_iter().chain([s(&dir.join(out)).to_string()]).collect::<Vec<_>>();
+    let run = |out: &str, extra: &[&str]| {
+        let a: Vec<String> = args(out).into_iter().chain(extra.iter().map(|e| e.to_string())).collect();
+        ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        read_disparity(dir.join(out)).unwrap().data
+    };
+    tch::set_num_threads(THREADS);
+    let p = tiny_predictor();
+    let (l, r) = (read_image(&pair.left).unwrap(), read_image(&pair.right).unwrap());
+    let t = |i: &smf_data::Image| Tensor::from_slice(&i.to_chw()).view([3, i.height as i64, i.width as i64]);
+    let want = MapRequest { fill_occlusions: true, ..MapRequest::default() };
+    let library = |check| Vec::<f32>::try_from(p.predict_maps_with(&t(&l), &t(&r), want, &smf_stereo::Aids { check, ..Default::default() }).unwrap().left.flatten(0, -1)).unwrap();
+    use smf_stereo::FailCheck;
+    let single = run("single.pfm", &["--check", "single-pass"]);
+    assert!(max_diff(&single, &library(FailCheck::SinglePass { max_sigma: smf_stereo::predictor::SINGLE_PASS_MAX_SIGMA })) < 1e-3);
+    assert!(max_diff(&run("single1.pfm", &["--check", "single-pass", "--max-sigma", "1"]), &library(FailCheck::SinglePass { max_sigma: 1.0 })) < 1e-3);
+    assert!(max_diff(&run("shared.pfm", &["--check", "left-right-shared"]), &library(FailCheck::LeftRightShared)) < 1e-3);
+    assert!(max_diff(&run("exact.pfm", &["--check", "left-right"]), &library(FailCheck::LeftRight)) < 1e-3);
+    let scene = scratch().join("checks_scene");
+    std::fs::create_dir_all(&scene).unwrap();
+    for (src, dst) in [(&pair.left, "im0.png"), (&pair.right, "im1.png"), (&pair.gt, "disp0GT.pfm"), (&pair.calib, "calib.txt")] {
+        std::fs::copy(src, scene.join(dst)).unwrap();
+    }
+    let eval = ["eval", "--dataset", "middlebury", "--root", s(&scene), "--checkpoint", s(&ck.plain), "--device", "cpu", "--fill-occlusions"];
+    let (table, _) = ok(&[&eval[..], &["--check", "single-pass", "--max-sigma", "2.5"]].concat());
+    assert!(table.contains("occlusions filled, single-pass check (sigma <= 2.5 px)"), "{table}");
+    let (table, _) = ok(&[&eval[..], &["--check", "left-right-shared"]].concat());
+    assert!(table.contains("left-right check from shared features"), "{table}");
+    let a = args("x.pfm");
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    fails(&[&a[..], &["--check", "left-right", "--max-sigma", "2"]].concat(), &["--max-sigma", "single-pass"]);
+    fails(&[&a[..], &["--check", "single-pass", "--max-sigma=-1"]].concat(), &["--max-sigma", "-1: must be a finite number"]);
+    let o = smf(&[&a[..], &["--check", "sideways"]].concat());
+    assert!(!o.status.success() && stderr(&o).contains("sideways") && stderr(&o).contains("single-pass"), "{}", stderr(&o));
+    let o = smf(&["infer", "--left", s(&pair.left), "--right", s(&pair.right), "--out", s(&dir.join("y.pfm")), "--checkpoint", s(&ck.plain), "--check", "single-pass"]);
+    assert!(!o.status.success() && stderr(&o).contains("--fill-occlusions"), "--check needs the fill: {}", stderr(&o));
+}

@@ -93,6 +93,15 @@ fn extrapolate_ends(v: &mut [f32]) {
     }
 }
 
+/// The left-view pixels `[B, H, W]` (bool, on `d_left`'s device) whose match `x − d` lies inside
+/// the right view (`[B, (1,) H, W]`): the part of the left-right check one pass can make.
+pub fn in_view(d_left: &Tensor) -> Result<Tensor> {
+    let d = with_channel("left disparity", d_left)?;
+    let w = d.size()[3];
+    let x = Tensor::f_arange(w, (d.kind(), d.device()))?.f_view([1, 1, 1, w])?;
+    Ok(crate::warp::inside_width(&(x - d), w).f_squeeze_dim(1)?)
+}
+
 /// The left-view pixels `[B, H, W]` (bool, on `d_left`'s device) that pass the left-right check
 /// against `d_right` (`[B, (1,) H, W]` each): error at most `tolerance` px, match inside the right view.
 pub fn left_right_pass(d_left: &Tensor, d_right: &Tensor, tolerance: f64) -> Result<Tensor> {
@@ -200,6 +209,23 @@ mod tests {
         // a row where nothing passes keeps the prediction
         let (f, _) = occlusion_fill(&dl, &(&dl + 5.0), 1.0, None).unwrap();
         assert_eq!(Vec::<f32>::try_from(f.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(dl.flatten(0, -1)).unwrap());
+    }
+
+    #[test]
+    fn in_view_fails_exactly_the_pixels_whose_match_leaves_the_right_view() {
+        // 2 px everywhere: columns 0 and 1 match at -2 and -1; 30 px at column 25 matches at -5;
+        // -0.5 px at column 39 matches at 39.5, past the last column; NaN has no match; the
+        // warp's validity mask (the left-right error's) agrees wherever the map is a number
+        let mut row = vec![2.0f32; 40];
+        row[25] = 30.0;
+        row[30] = f32::NAN;
+        row[39] = -0.5;
+        let d = Tensor::from_slice(&row).view([1, 1, 40]);
+        let keep = Vec::<bool>::try_from(in_view(&d).unwrap().flatten(0, -1)).unwrap();
+        assert_eq!((0..40).filter(|&x| !keep[x]).collect::<Vec<_>>(), [0, 1, 25, 30, 39]);
+        let (_, lr_in_view) = left_right_error(&d.nan_to_num(0.0, None, None).view([1, 1, 1, 40]), &Tensor::full([1, 1, 1, 40], 2.0, (tch::Kind::Float, tch::Device::Cpu))).unwrap();
+        let lr = Vec::<f32>::try_from(lr_in_view.flatten(0, -1)).unwrap();
+        assert!((0..40).filter(|&x| x != 30).all(|x| keep[x] == (lr[x] > 0.5)), "{lr:?}");
     }
 
     #[test]

@@ -27,8 +27,13 @@ pub fn warp_right_to_left(right: &Tensor, disp: &Tensor) -> Result<(Tensor, Tens
     let grid = Tensor::cat(&[gx, gy], 1).permute([0, 2, 3, 1]);
     // interpolation 0 = bilinear, padding 0 = zeros, align_corners = true (pixel centres at ±1)
     let warped = right.f_grid_sampler(&grid.to_kind(right.kind()), 0, 0, true)?;
-    let valid = x_src.ge(0.0).logical_and(&x_src.le((w - 1) as f64)).to_kind(Kind::Float);
+    let valid = inside_width(&x_src, w).to_kind(Kind::Float);
     Ok((warped, valid.detach()))
+}
+
+/// Whether each source column `x_src` (px) lies inside a row of `w` pixels (bool, same shape).
+pub(crate) fn inside_width(x_src: &Tensor, w: i64) -> Tensor {
+    x_src.ge(0.0).logical_and(&x_src.le((w - 1) as f64))
 }
 
 #[cfg(test)]

@@ -40,6 +40,14 @@ pub struct BackboneConfig {
     /// Official weights to load into it (`.pth` / `.safetensors`); `None` leaves it randomly initialised.
     #[serde(default)]
     pub checkpoint: Option<PathBuf>,
+    /// The input stride of the grid the backbone runs at (16: one patch per 1/16 cell, the
+    /// paper's; 32: a quarter of the tokens, its maps upsampled to the 1/16 grid the fusion takes).
+    #[serde(default = "default_grid_stride")]
+    pub grid_stride: i64,
+}
+
+fn default_grid_stride() -> i64 {
+    crate::model::VFM_STRIDE
 }
 
 /// Which feature extractor.
@@ -262,6 +270,9 @@ impl StereoConfig {
         }
         if f.trunk_channels.iter().chain(&f.concat_hidden).any(|&w| w <= 0) {
             return bad("features", "every width must be positive".into());
+        }
+        if let Some(b) = self.backbone.as_ref().filter(|b| ![16, 32].contains(&b.grid_stride)) {
+            return bad("backbone.grid_stride", format!("{}: must be 16 (the paper's grid) or 32", b.grid_stride));
         }
         match (f.kind, &f.mla, &self.backbone) {
             (FeatureKind::Cfnet, None, _) => Ok(()),

@@ -54,7 +54,7 @@ pub use guidance::{GuidanceConfig, Hints};
 pub use head::CostHead;
 pub use model::SmFormer;
 pub use output::{confidence, StereoOutput, TRAINING_OUTPUT_NAMES};
-pub use predictor::{rgb_tensor, Aids, MapRequest, Maps, Predictor, RgbElement};
+pub use predictor::{rgb_tensor, Aids, FailCheck, MapRequest, Maps, Predictor, RgbElement};
 pub use smf_core::{device, Backbone, Checkpoint, Error, LoadReport, RenameRules, Result};
 pub use tch::{Device, Tensor};
 pub use trained::TrainedNetwork;

@@ -120,10 +120,11 @@ impl SmFormer {
             return Err(Error::shape("backbone input", format!("[B, 3, H, W] with H, W multiples of {VFM_STRIDE}"), s));
         }
         let grid = [s[2] / VFM_STRIDE, s[3] / VFM_STRIDE];
+        let stride = self.cfg.backbone.as_ref().map_or(VFM_STRIDE, |b| b.grid_stride);
         let run = || -> Result<Vec<Tensor>> {
             let (p, m) = (bb.patch_size(), bb.input_multiple().max(1));
-            let fit = |g: i64| (g * p + m - 1) / m * m;
-            let size = [fit(grid[0]), fit(grid[1])];
+            let fit = |n: i64| ((n + stride - 1) / stride * p + m - 1) / m * m;
+            let size = [fit(s[2]), fit(s[3])];
             let input = if size == [s[2], s[3]] { images.shallow_clone() } else { images.f_upsample_bilinear2d(size, false, None, None)? };
             let maps = bb.forward_features(&input, self.cfg.params.backbone.trainable);
             maps.into_iter()
@@ -165,6 +166,15 @@ impl SmFormer {
     /// [`SmFormer::forward_maps`] with the cost volumes modulated by disparity `hints` of the
     /// pair's size ([`crate::guidance`]; `None`: the paper's network).
     pub fn forward_guided(&self, left: &Tensor, right: &Tensor, train: bool, maps: bool, hints: Option<&crate::guidance::Hints>) -> Result<StereoOutput> {
+        let (fl, fr) = self.pyramids(left, right, train)?;
+        let s = left.size();
+        let out = self.head.forward_guided(&fl, &fr, [s[2], s[3]], train, maps, hints)?;
+        Ok(self.refined(out, left))
+    }
+
+    /// Both views' pyramids of a checked, normalised pair: the backbone once on both, then the
+    /// feature extractor.
+    fn pyramids(&self, left: &Tensor, right: &Tensor, train: bool) -> Result<(FeaturePyramid, FeaturePyramid)> {
         Self::check_pair(left, right)?;
         let vfm = {
             let _s = smf_core::profile::span("encoder (VFM)");
@@ -174,10 +184,24 @@ impl SmFormer {
             Some((l, r)) => (Some(l.as_slice()), Some(r.as_slice())),
             None => (None, None),
         };
-        let (fl, fr) = self.features(left, right, vl, vr, train)?;
+        self.features(left, right, vl, vr, train)
+    }
+
+    /// Eval: the left view's output as [`SmFormer::forward_guided`] and the right view's
+    /// disparity from the same feature pass: the head runs on the width-flipped, swapped pyramids
+    /// (the flip trick applied to the features, not the images; no second backbone or feature
+    /// pass) and its map is flipped back. Not the exact flip trick
+    /// ([`smf_core::geometry::right_view`]): a convolution of a flipped image is not the flipped
+    /// convolution, and the input's padding (top and right) lies at the flipped view's left, where
+    /// the right view's candidates beyond the image meet it instead of the volume's zeros.
+    pub fn forward_both_views(&self, left: &Tensor, right: &Tensor, hints: Option<&crate::guidance::Hints>) -> Result<(StereoOutput, Tensor)> {
+        let (fl, fr) = self.pyramids(left, right, false)?;
         let s = left.size();
-        let out = self.head.forward_guided(&fl, &fr, [s[2], s[3]], train, maps, hints)?;
-        Ok(self.refined(out, left))
+        let out = self.refined(self.head.forward_guided(&fl, &fr, [s[2], s[3]], false, false, hints)?, left);
+        let _s = smf_core::profile::whole("aid.right view from the features (left-right check)");
+        let flipped = self.head.forward_guided(&fr.flipped()?, &fl.flipped()?, [s[2], s[3]], false, false, None)?;
+        let flipped = self.refined(flipped, &right.f_flip([-1])?);
+        Ok((out, flipped.disparity.f_flip([-1])?))
     }
 
     /// `out` with its final map (and the last training map, the same one) through the

@@ -126,15 +126,69 @@ pub struct MapRequest {
     pub confidence: bool,
     /// With `confidence`: also from the left-right disagreement (the second pass).
     pub left_right: bool,
-    /// Replace the left-view pixels that fail the left-right check (1 px, the second pass) by
-    /// the background beside them, then take the 7 × 7 median ([`fill_occlusions`]); the
-    /// confidence stays the network's own.
+    /// Replace the left-view pixels that fail the check of [`Aids::check`] (by default the
+    /// left-right check at 1 px, the second pass) by the background beside them, then take the
+    /// median ([`fill_occlusions`]); the confidence stays the network's own.
     pub fill_occlusions: bool,
 }
 
 /// The left-right tolerance of [`MapRequest::fill_occlusions`] (px): OpenCV SGBM's
 /// `disp12MaxDiff = 1`, the check of the classical teacher (scripts/sgbm.py).
 pub const OCCLUSION_TOLERANCE_PX: f64 = 1.0;
+
+/// How the occlusion fill ([`MapRequest::fill_occlusions`]) finds the pixels it replaces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum FailCheck {
+    /// The left-right check at [`OCCLUSION_TOLERANCE_PX`] against a second pass on the flipped
+    /// pair (MC-CNN's; the exact path, the default).
+    #[default]
+    LeftRight,
+    /// The same left-right check against the right view's map from the left pass's features
+    /// ([`crate::SmFormer::forward_both_views`]: a second run of the head only, not of the
+    /// backbone and the feature pyramid; whole pairs at scale 1 only).
+    LeftRightShared,
+    /// No second pass: a pixel passes where its match lies inside the right view and CFNet's
+    /// final-stage spread σ is at most `max_sigma` px ([`SINGLE_PASS_MAX_SIGMA`] chosen).
+    SinglePass {
+        /// The largest σ (px) a kept pixel may have.
+        max_sigma: f64,
+    },
+}
+
+impl FailCheck {
+    /// Whether the check needs the whole second pass on the flipped pair.
+    pub fn needs_flipped_pass(&self) -> bool {
+        *self == Self::LeftRight
+    }
+
+    /// Refuse a σ limit that is negative or not finite, naming `what`.
+    pub fn validate(&self, what: &str) -> Result<()> {
+        match *self {
+            Self::SinglePass { max_sigma } if !(max_sigma.is_finite() && max_sigma >= 0.0) => Err(Error::invalid(what, format!("{max_sigma}: must be a finite number of pixels, at least 0"))),
+            _ => Ok(()),
+        }
+    }
+
+    /// The pixels `[B, H, W]` (bool) of the left map `dl` that pass, given its spread `sigma`
+    /// (`[B, H, W]`) and, for the left-right checks, the right view's map `dr` (the one the
+    /// check names: the flipped pass's, or the shared features').
+    pub fn keep(&self, dl: &Tensor, sigma: &Tensor, dr: Option<&Tensor>) -> Result<Tensor> {
+        self.validate("occlusion check (max sigma)")?;
+        let _s = profile::span(if matches!(self, Self::SinglePass { .. }) { "aid.single-pass check" } else { "aid.left-right check" });
+        match (*self, dr) {
+            (Self::LeftRight | Self::LeftRightShared, Some(dr)) => smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX),
+            (Self::LeftRight | Self::LeftRightShared, None) => Err(Error::invalid("left-right check", "needs the right view's disparity (the flipped pass)")),
+            (Self::SinglePass { max_sigma }, _) => {
+                let keep = smf_core::geometry::in_view(dl)?;
+                Ok(keep.f_logical_and(&sigma.f_le(max_sigma)?.f_view(keep.size().as_slice())?)?)
+            }
+        }
+    }
+}
+
+/// The σ limit of [`FailCheck::SinglePass`] (px): the lowest held-out bad-2 of the main job's
+/// output with the shipped weights among 1.5 / 2 / 2.5 / 3 / 4 / none (docs/accuracy.md).
+pub const SINGLE_PASS_MAX_SIGMA: f64 = 3.0;
 
 /// The median window of [`MapRequest::fill_occlusions`]: 7 × 7, where the label-free
 /// photometric error of Motorcycle's filled map is lowest among 1…11 (MC-CNN uses 5 × 5); on the
@@ -176,10 +230,16 @@ pub struct Arbiter<'a> {
 /// [`WEIGHTED_MEDIAN`] guided by it instead of the plain median. Returns the map and the share of
 /// pixels arbitrated to `fallback` (0 without).
 pub fn fill_occlusions_arbitrated(dl: &Tensor, dr: &Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>, guide: Option<&Tensor>) -> Result<(Tensor, f64)> {
-    let mut keep = {
+    let keep = {
         let _s = profile::span("aid.left-right check");
         smf_core::geometry::left_right_pass(dl, dr, OCCLUSION_TOLERANCE_PX)?
     };
+    fill_failed_arbitrated(dl, keep, fallback, arbiter, guide)
+}
+
+/// [`fill_occlusions_arbitrated`] of the pixels `keep` (`[B, H, W]` bool) passes, from any check
+/// ([`FailCheck`]).
+pub fn fill_failed_arbitrated(dl: &Tensor, mut keep: Tensor, fallback: Option<&Tensor>, arbiter: Option<&Arbiter>, guide: Option<&Tensor>) -> Result<(Tensor, f64)> {
     let mut share = 0.0;
     if let Some(a) = arbiter {
         let fill = fallback.ok_or_else(|| Error::invalid("census arbitration", "needs a classical map to fill from (fill_with / --fill-with)"))?;
@@ -207,11 +267,14 @@ pub struct Aids {
     /// Disparity hints the cost volumes are modulated by ([`crate::guidance`]).
     pub hints: Option<Hints>,
     /// With [`MapRequest::fill_occlusions`]: a map `[B, H, W]` (px; not finite or ≤ 0 = none)
-    /// whose values the pixels that fail the left-right check take before the background does.
+    /// whose values the pixels that fail the check ([`Aids::check`]) take before the background does.
     pub fill_with: Option<Tensor>,
     /// With `fill_with`: arbitrate, by the census cost on the pair, the pixels that pass the
     /// check but where `fill_with` disagrees ([`fill_occlusions_arbitrated`]).
     pub arbitrate: Option<Arbitration>,
+    /// With [`MapRequest::fill_occlusions`]: how the pixels to fill are found (the left-right
+    /// check by default).
+    pub check: FailCheck,
 }
 
 /// What [`Predictor::predict_maps`] returns, `[B, H, W]` each.
@@ -440,7 +503,7 @@ impl Predictor {
 
     /// Every map `want` asks for from at most two passes: the pair (the left-view disparity and
     /// its uncertainty) and, when the right view, the left-right confidence or the occlusion fill
-    /// is asked for, the flipped pair (the right view, [`right_view`]).
+    /// with the default check is asked for, the flipped pair (the right view, [`right_view`]).
     pub fn predict_maps(&self, left: &Tensor, right: &Tensor, want: MapRequest) -> Result<Maps> {
         self.predict_maps_with(left, right, want, &Aids::default())
     }
@@ -458,24 +521,34 @@ impl Predictor {
                 return Err(Error::shape("disparity hints", format!("[{}, 1, {}, {}] like the pair", ls[0], ls[2], ls[3]), hs));
             }
         }
-        let (dl, sigma) = {
+        aids.check.validate("occlusion check (max sigma)")?;
+        let shared = want.fill_occlusions && aids.check == FailCheck::LeftRightShared;
+        let (dl, sigma, shared_dr) = {
             let _s = profile::span("network pass (left view)");
-            self.run_guided(&l, &r, hints)?
+            if shared {
+                let (dl, sigma, dr) = self.run_both_views(&l, &r, hints)?;
+                (dl, sigma, Some(dr))
+            } else {
+                let (dl, sigma) = self.run_guided(&l, &r, hints)?;
+                (dl, sigma, None)
+            }
         };
         let lr = want.confidence && want.left_right;
-        let dr = if want.right || lr || want.fill_occlusions { Some(self.right_pass(&l, &r)?) } else { None };
+        let fill_lr = want.fill_occlusions && aids.check.needs_flipped_pass();
+        let dr = if want.right || lr || fill_lr { Some(self.right_pass(&l, &r)?) } else { None };
         let confidence = if want.confidence { Some(confidence_of(&dl, &sigma, dr.as_ref().filter(|_| lr))?) } else { None };
-        let left = match (&dr, want.fill_occlusions) {
-            (Some(dr), true) => {
-                let arbiter = aids.arbitrate.map(|rule| Arbiter { left: &l, right: &r, rule });
-                let filled = fill_occlusions_arbitrated(&dl, dr, aids.fill_with.as_ref(), arbiter.as_ref(), Some(&l))?.0;
-                // the fill's values come from the classical map too: the clamp holds for them
-                match self.max_disparity {
-                    Some(m) => filled.f_clamp_max(m)?,
-                    None => filled,
-                }
+        let left = if want.fill_occlusions {
+            // the check's own right view: the shared one even when the exact one is also asked for
+            let keep = aids.check.keep(&dl, &sigma, shared_dr.as_ref().or(dr.as_ref()))?;
+            let arbiter = aids.arbitrate.map(|rule| Arbiter { left: &l, right: &r, rule });
+            let filled = fill_failed_arbitrated(&dl, keep, aids.fill_with.as_ref(), arbiter.as_ref(), Some(&l))?.0;
+            // the fill's values come from the classical map too: the clamp holds for them
+            match self.max_disparity {
+                Some(m) => filled.f_clamp_max(m)?,
+                None => filled,
             }
-            _ => dl,
+        } else {
+            dl
         };
         Ok(Maps { left, right: dr.filter(|_| want.right), confidence })
     }
@@ -494,6 +567,25 @@ impl Predictor {
     /// autocast and scale.
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         self.run_guided(left, right, None)
+    }
+
+    /// The left view's disparity and uncertainty and the right view's disparity from one feature
+    /// pass ([`FailCheck::LeftRightShared`]), clamped like [`Predictor::run_guided`]'s.
+    fn run_both_views(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor, Tensor)> {
+        let s = left.size();
+        self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
+        if self.scale != 1.0 || self.strip_rows.is_some() {
+            let how = match self.strip_rows {
+                Some(rows) => format!("in strips of {rows} rows"),
+                None => format!("at inference scale {}", self.scale),
+            };
+            return Err(Error::invalid("left-right check from shared features", format!("runs whole pairs at scale 1 only; this predictor runs {how} (smf sets these from --max-disp beyond the trained range, --strip-rows and --max-memory): use the left-right check")));
+        }
+        let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
+        let hints = hints.map(|h| h.map(|t| Ok(t.f_to_device(self.device())?))).transpose()?;
+        let (d, sigma, dr) = smf_core::autocast::maybe(self.device(), self.autocast, || crate::forward::infer_both_views(&self.model, &l, &r, hints.as_ref()))?;
+        let clamp = |t: Tensor| -> Result<Tensor> { Ok(match self.max_disparity { Some(m) => t.f_to_kind(Kind::Float)?.f_clamp_max(m)?, None => t.f_to_kind(Kind::Float)? }) };
+        Ok((clamp(d)?, sigma.f_to_kind(Kind::Float)?, clamp(dr)?))
     }
 
     /// [`Predictor::run_full`] with `hints` of the pair's size.

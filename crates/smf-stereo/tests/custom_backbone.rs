@@ -51,7 +51,7 @@ fn a_user_backbone_plugs_in_and_its_grid_is_resized_to_one_sixteenth() {
 fn dinov2_patch_14_is_fed_a_resized_image_and_returns_the_sixteenth_grid() {
     tch::manual_seed(0);
     let mut cfg = StereoConfig::preset("tiny").unwrap();
-    cfg.backbone = Some(BackboneConfig { preset: "dinov2_tiny".into(), checkpoint: None });
+    cfg.backbone = Some(BackboneConfig { preset: "dinov2_tiny".into(), checkpoint: None, grid_stride: 16 });
     let vs = VarStore::new(Device::Cpu);
     let model = SmFormer::build(&vs, &cfg).unwrap();
     let x = smf_core::imagenet_normalize(&Tensor::rand([1, 3, 64, 96], (Kind::Float, Device::Cpu)));
@@ -60,4 +60,15 @@ fn dinov2_patch_14_is_fed_a_resized_image_and_returns_the_sixteenth_grid() {
     let out = tch::no_grad(|| model.forward_t(&x, &x, false)).unwrap();
     assert_eq!(out.disparity.size(), [1, 64, 96]);
     assert_eq!(out.disparity.isfinite().all().int64_value(&[]), 1);
+    // `grid_stride = 32`: the ViT sees a 2x3 patch grid (28x42 px), its maps upsampled to the same 1/16 grid
+    cfg.backbone.as_mut().unwrap().grid_stride = 32;
+    tch::manual_seed(0); // the same weights as `model`
+    let coarse = SmFormer::build(&VarStore::new(Device::Cpu), &cfg).unwrap();
+    let coarse_maps = coarse.backbone_features(&x).unwrap().unwrap();
+    assert!(coarse_maps.iter().zip(&maps).all(|(c, m)| c.size() == m.size() && !c.allclose(m, 1e-4, 1e-4, false)));
+    let small = smf_core::imagenet_normalize(&Tensor::rand([1, 3, 28, 42], (Kind::Float, Device::Cpu)));
+    assert!(coarse.backbone_features(&small).is_err(), "the input stays a multiple of 16");
+    cfg.backbone.as_mut().unwrap().grid_stride = 24;
+    let err = cfg.validate().unwrap_err().to_string();
+    assert!(err.contains("backbone.grid_stride") && err.contains("24"), "{err}");
 }

@@ -105,7 +105,7 @@ fn main() -> ExitCode {
     let listed = if args.smoke { smoke_cli_cases().into_iter().filter(|c| bf16 || c.fp32_twin().is_none()).collect() } else { default_cases(device.is_cuda(), bf16) };
     let mut cases = select(listed, &args.only);
     if args.profile {
-        cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. } | Case::Motorcycle(Work::Network | Work::MainJob)));
+        cases.retain(|c| matches!(c, Case::Cfnet { .. } | Case::SmFormer { .. } | Case::Motorcycle(Work::Network | Work::MainJob | Work::MainJobShared | Work::MainJobSinglePass)));
     }
     if args.list || cases.is_empty() {
         cases.iter().for_each(|c| println!("{}", c.name()));

@@ -2,7 +2,8 @@
 //! (issue 37): the shipped network alone (`Predictor::predict`), the main job's output (the same
 //! `Predictor::predict_maps_with` call as `smf infer --fill-occlusions --fill-with .sgbm.pfm
 //! --arbitrate`: the flipped pass, the left-right check, the census arbitration against SGBM's map,
-//! the fill and the colour-weighted median), and each aid alone by its fast and its exact path.
+//! the fill and the colour-weighted median) and the same output by the two cheaper checks, and each
+//! aid alone by its fast and its exact path.
 //! The SGBM map is given (made once by `scripts/sgbm.py --max-disp 64` into the case's folder,
 //! never timed), as is the image read.
 
@@ -13,8 +14,8 @@ use smf_core::weighted_median::{weighted_median, weighted_median_exact};
 use smf_core::{Error, Result};
 use smf_data::formats::{read_disparity, read_image};
 use smf_data::teacher::{clamp_to, read_classical_map};
-use smf_stereo::predictor::WEIGHTED_MEDIAN;
-use smf_stereo::{Aids, MapRequest, Predictor};
+use smf_stereo::predictor::{SINGLE_PASS_MAX_SIGMA, WEIGHTED_MEDIAN};
+use smf_stereo::{Aids, FailCheck, MapRequest, Predictor};
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 
@@ -25,6 +26,12 @@ pub enum Work {
     Network,
     /// The main job's output: the network, the flipped pass and every aid.
     MainJob,
+    /// The same output with the left-right check against the right view from the left pass's
+    /// features ([`FailCheck::LeftRightShared`]: the head runs twice, the rest once).
+    MainJobShared,
+    /// The same output with the one-pass check ([`FailCheck::SinglePass`] at
+    /// [`SINGLE_PASS_MAX_SIGMA`]): no second pass.
+    MainJobSinglePass,
     /// The colour-weighted median (radius 7, σ_c 20) of the ground truth guided by the left image.
     WeightedMedian { exact: bool },
     /// The census arbitration of the ground truth against SGBM's map on the pair, every pixel a candidate.
@@ -37,6 +44,8 @@ impl Work {
         match self {
             Work::Network => "network_motorcycle",
             Work::MainJob => "main_job_motorcycle",
+            Work::MainJobShared => "main_job_shared_motorcycle",
+            Work::MainJobSinglePass => "main_job_single_pass_motorcycle",
             Work::WeightedMedian { exact: false } => "weighted_median_motorcycle",
             Work::WeightedMedian { exact: true } => "weighted_median_exact_motorcycle",
             Work::Census { exact: false } => "census_arbitration_motorcycle",
@@ -45,7 +54,7 @@ impl Work {
     }
 
     fn needs_sgbm(self) -> bool {
-        matches!(self, Work::MainJob | Work::Census { .. })
+        matches!(self, Work::MainJob | Work::MainJobShared | Work::MainJobSinglePass | Work::Census { .. })
     }
 }
 
@@ -99,11 +108,16 @@ pub(super) fn build(work: Work, dir: &Path, _opts: &BenchOptions) -> Result<Forw
             let p = Predictor::from_checkpoint(smf_stereo::trained::shipped_weights(), tch::Device::Cpu)?;
             Box::new(move || Ok(vec![p.predict(&l, &r)?]))
         }
-        Work::MainJob => {
+        Work::MainJob | Work::MainJobShared | Work::MainJobSinglePass => {
             let p = Predictor::from_checkpoint(smf_stereo::trained::shipped_weights(), tch::Device::Cpu)?;
             let fill = sgbm(dir, &l, p.max_disparity())?;
             let want = MapRequest { fill_occlusions: true, ..MapRequest::default() };
-            let aids = Aids { fill_with: Some(fill), arbitrate: Some(Arbitration::default()), ..Aids::default() };
+            let check = match work {
+                Work::MainJobShared => FailCheck::LeftRightShared,
+                Work::MainJobSinglePass => FailCheck::SinglePass { max_sigma: SINGLE_PASS_MAX_SIGMA },
+                _ => FailCheck::LeftRight,
+            };
+            let aids = Aids { fill_with: Some(fill), arbitrate: Some(Arbitration::default()), check, ..Aids::default() };
             Box::new(move || Ok(vec![p.predict_maps_with(&l, &r, want, &aids)?.left]))
         }
         Work::WeightedMedian { exact } => {

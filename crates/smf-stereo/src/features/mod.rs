@@ -51,6 +51,16 @@ impl FeaturePyramid {
         let ((gl, gr), (cl, cr)) = (split(self.gwc), split(self.concat));
         (Self { gwc: gl, concat: cl }, Self { gwc: gr, concat: cr })
     }
+
+    /// Every level flipped along the width: the pyramid the right-view pass of the flip trick
+    /// gets from the features instead of the images ([`crate::SmFormer::forward_both_views`]).
+    pub fn flipped(&self) -> Result<Self> {
+        let flip = |levels: &Levels| -> Result<Levels> {
+            let v = levels.iter().map(|t| Ok(t.f_flip([-1])?)).collect::<Result<Vec<_>>>()?;
+            Ok(v.try_into().expect("five levels in, five out"))
+        };
+        Ok(Self { gwc: flip(&self.gwc)?, concat: flip(&self.concat)? })
+    }
 }
 
 /// Either feature extractor.
