@@ -711,7 +711,8 @@ mod tests {
             assert!(smf_stereo::StereoConfig::resolve(&cfg.model).is_ok(), "{}", path.display());
             n += 1;
             let name = path.file_stem().unwrap().to_str().unwrap();
-            if let Some(stage) = name.strip_suffix("_stage2").map(|_| 2).or_else(|| name.strip_suffix("_stage3").map(|_| 3)) {
+            let stage = name.rsplit_once("_stage").and_then(|(_, n)| n.parse::<u32>().ok());
+            if let Some(stage) = stage {
                 let init = cfg.init.as_deref().unwrap_or_else(|| panic!("{name}: no init"));
                 assert_eq!(init, smf_core::workspace_root().join(format!("runs/pretrain/stage{}.safetensors", stage - 1)), "{name}");
             }
