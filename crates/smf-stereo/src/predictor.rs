@@ -145,7 +145,7 @@ pub enum FailCheck {
     LeftRight,
     /// The same left-right check against the right view's map from the left pass's features
     /// ([`crate::SmFormer::forward_both_views`]: a second run of the head only, not of the
-    /// backbone and the feature pyramid; whole pairs at scale 1 only).
+    /// backbone and the feature pyramid; at the predictor's scale and strips, like the left view).
     LeftRightShared,
     /// No second pass: a pixel passes where its match lies inside the right view and CFNet's
     /// final-stage spread σ is at most `max_sigma` px ([`SINGLE_PASS_MAX_SIGMA`] chosen).
@@ -348,12 +348,23 @@ impl Predictor {
         self.strip_rows
     }
 
-    /// One eval-mode pass at the network's size, in strips when asked.
-    fn pass(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
-        match self.strip_rows {
-            Some(rows) => crate::strips::infer_in_strips(&self.model, left, right, rows, hints),
-            None => infer_guided(&self.model, left, right, hints),
-        }
+    /// One eval-mode pass at the network's size, in strips when asked; with `both`, the right
+    /// view's disparity too, from the same features ([`crate::forward::infer_both_views`]).
+    fn pass(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>, both: bool) -> Result<Views> {
+        let views = |l: &Tensor, r: &Tensor, h: Option<&Hints>| -> Result<Vec<Tensor>> {
+            if both {
+                let (d, sigma, dr) = crate::forward::infer_both_views(&self.model, l, r, h)?;
+                Ok(vec![d, sigma, dr])
+            } else {
+                let (d, sigma) = infer_guided(&self.model, l, r, h)?;
+                Ok(vec![d, sigma])
+            }
+        };
+        let maps = match self.strip_rows {
+            Some(rows) => crate::strips::in_strips(left, right, rows, hints, views)?,
+            None => views(left, right, hints)?,
+        };
+        Views::of(maps)
     }
 
     /// The autocast dtype, if any ([`Predictor::with_autocast`]).
@@ -523,15 +534,9 @@ impl Predictor {
         }
         aids.check.validate("occlusion check (max sigma)")?;
         let shared = want.fill_occlusions && aids.check == FailCheck::LeftRightShared;
-        let (dl, sigma, shared_dr) = {
+        let Views { disparity: dl, sigma, right: shared_dr } = {
             let _s = profile::span("network pass (left view)");
-            if shared {
-                let (dl, sigma, dr) = self.run_both_views(&l, &r, hints)?;
-                (dl, sigma, Some(dr))
-            } else {
-                let (dl, sigma) = self.run_guided(&l, &r, hints)?;
-                (dl, sigma, None)
-            }
+            self.run_views(&l, &r, hints, shared)?
         };
         let lr = want.confidence && want.left_right;
         let fill_lr = want.fill_occlusions && aids.check.needs_flipped_pass();
@@ -569,57 +574,69 @@ impl Predictor {
         self.run_guided(left, right, None)
     }
 
-    /// The left view's disparity and uncertainty and the right view's disparity from one feature
-    /// pass ([`FailCheck::LeftRightShared`]), clamped like [`Predictor::run_guided`]'s.
-    fn run_both_views(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor, Tensor)> {
-        let s = left.size();
-        self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
-        if self.scale != 1.0 || self.strip_rows.is_some() {
-            let how = match self.strip_rows {
-                Some(rows) => format!("in strips of {rows} rows"),
-                None => format!("at inference scale {}", self.scale),
-            };
-            return Err(Error::invalid("left-right check from shared features", format!("runs whole pairs at scale 1 only; this predictor runs {how} (smf sets these from --max-disp beyond the trained range, --strip-rows and --max-memory): use the left-right check")));
-        }
-        let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
-        let hints = hints.map(|h| h.map(|t| Ok(t.f_to_device(self.device())?))).transpose()?;
-        let (d, sigma, dr) = smf_core::autocast::maybe(self.device(), self.autocast, || crate::forward::infer_both_views(&self.model, &l, &r, hints.as_ref()))?;
-        let clamp = |t: Tensor| -> Result<Tensor> { Ok(match self.max_disparity { Some(m) => t.f_to_kind(Kind::Float)?.f_clamp_max(m)?, None => t.f_to_kind(Kind::Float)? }) };
-        Ok((clamp(d)?, sigma.f_to_kind(Kind::Float)?, clamp(dr)?))
-    }
-
     /// [`Predictor::run_full`] with `hints` of the pair's size.
     fn run_guided(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
-        let s = left.size();
-        self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
-        let (d, sigma) = smf_core::autocast::maybe(self.device(), self.autocast, || self.run_scaled(left, right, hints))?;
-        Ok((d.f_to_kind(Kind::Float)?, sigma.f_to_kind(Kind::Float)?))
+        let v = self.run_views(left, right, hints, false)?;
+        Ok((v.disparity, v.sigma))
     }
 
-    /// [`Predictor::run_resized`], clamped to the maximum disparity.
-    fn run_scaled(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
-        let (d, sigma) = self.run_resized(left, right, hints)?;
+    /// The pass's maps at the input size, through the predictor's autocast, scale, strips and
+    /// clamp, as fp32; with `both`, the right view's disparity from the same features too
+    /// ([`FailCheck::LeftRightShared`]).
+    fn run_views(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>, both: bool) -> Result<Views> {
+        let s = left.size();
+        self.check_size(s[s.len() - 2] as usize, s[s.len() - 1] as usize)?;
+        let v = smf_core::autocast::maybe(self.device(), self.autocast, || self.run_scaled(left, right, hints, both))?;
+        v.each(|t, _| Ok(t.f_to_kind(Kind::Float)?))
+    }
+
+    /// [`Predictor::run_resized`], its disparities clamped to the maximum disparity.
+    fn run_scaled(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>, both: bool) -> Result<Views> {
+        let v = self.run_resized(left, right, hints, both)?;
         match self.max_disparity {
-            Some(m) => Ok((d.f_clamp_max(m)?, sigma)),
-            None => Ok((d, sigma)),
+            Some(m) => v.each(|t, disparity| Ok(if disparity { t.f_clamp_max(m)? } else { t })),
+            None => Ok(v),
         }
     }
 
     /// The pass at the predictor's scale, brought back to the input's size.
-    fn run_resized(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
+    fn run_resized(&self, left: &Tensor, right: &Tensor, hints: Option<&Hints>, both: bool) -> Result<Views> {
         let (l, r) = (left.to_device(self.device()), right.to_device(self.device()));
         let hints = hints.map(|h| h.map(|t| Ok(t.f_to_device(self.device())?))).transpose()?;
         if self.scale == 1.0 {
-            return self.pass(&l, &r, hints.as_ref());
+            return self.pass(&l, &r, hints.as_ref(), both);
         }
         let s = l.size();
         let (h, w) = self.network_size(s[2] as usize, s[3] as usize);
         let small = [h as i64, w as i64];
         let down = |x: &Tensor| x.f_adaptive_avg_pool2d(small);
         let hints = hints.map(|g| g.resized(small)).transpose()?;
-        let (d, sigma) = self.pass(&down(&l)?, &down(&r)?, hints.as_ref())?;
+        let v = self.pass(&down(&l)?, &down(&r)?, hints.as_ref(), both)?;
         // back to full size; disparities (and their spread) grow by the exact width ratio
-        let up = |t: &Tensor| -> Result<Tensor> { Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)) };
-        Ok((up(&d)?, up(&sigma)?))
+        v.each(|t, _| Ok(t.f_unsqueeze(1)?.f_upsample_bilinear2d([s[2], s[3]], false, None, None)?.f_squeeze_dim(1)? * (s[3] as f64 / small[1] as f64)))
+    }
+}
+
+/// The `[B, H, W]` maps of one pass: the left view's disparity and spread σ (px), and the right
+/// view's disparity when the pass made it from the left pass's features.
+struct Views {
+    disparity: Tensor,
+    sigma: Tensor,
+    right: Option<Tensor>,
+}
+
+impl Views {
+    /// `[disparity, sigma]` or `[disparity, sigma, right]`.
+    fn of(maps: Vec<Tensor>) -> Result<Self> {
+        let mut m = maps.into_iter();
+        match (m.next(), m.next(), m.next(), m.next()) {
+            (Some(disparity), Some(sigma), right, None) => Ok(Self { disparity, sigma, right }),
+            _ => Err(Error::invalid("network pass", "not two or three maps")),
+        }
+    }
+
+    /// Each map through `f`, told whether it is a disparity (σ is not).
+    fn each(self, f: impl Fn(Tensor, bool) -> Result<Tensor>) -> Result<Self> {
+        Ok(Self { disparity: f(self.disparity, true)?, sigma: f(self.sigma, false)?, right: self.right.map(|t| f(t, true)).transpose()? })
     }
 }

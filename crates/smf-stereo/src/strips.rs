@@ -46,28 +46,53 @@ fn weights(y0: usize, rows: usize, height: usize, first: bool, last: bool) -> Ve
 /// [`infer_guided`] of `[B, 3, H, W]` pairs in strips of `rows` rows (see the module
 /// documentation); one pass when the pair is no taller than a strip.
 pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: usize, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
+    let mut maps = in_strips(left, right, rows, hints, |l, r, h| {
+        let (d, u) = infer_guided(model, l, r, h)?;
+        Ok(vec![d, u])
+    })?;
+    let sigma = maps.pop();
+    match (maps.pop(), sigma) {
+        (Some(d), Some(u)) => Ok((d, u)),
+        _ => Err(Error::invalid("strips", "the pass gave fewer than two maps")),
+    }
+}
+
+/// The `[B, H, W]` maps `pass` makes of each strip of `rows` rows of a `[B, 3, H, W]` pair (and of
+/// its `hints`), blended over the overlaps; `pass` of the whole pair when it is no taller than a
+/// strip. Every call of `pass` must give the same number of maps.
+pub fn in_strips<F>(left: &Tensor, right: &Tensor, rows: usize, hints: Option<&Hints>, mut pass: F) -> Result<Vec<Tensor>>
+where
+    F: FnMut(&Tensor, &Tensor, Option<&Hints>) -> Result<Vec<Tensor>>,
+{
     if rows < MIN_ROWS || rows % 32 != 0 {
         return Err(Error::invalid("strip rows", format!("{rows}: must be a multiple of 32 and at least {MIN_ROWS}")));
     }
     let s = left.size();
     let (b, h, w) = (s[0], s[2] as usize, s[3]);
     if h <= rows {
-        return infer_guided(model, left, right, hints);
+        return pass(left, right, hints);
     }
     let opts = (Kind::Float, left.device());
-    let (disp, sigma, total) = (Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([b, h as i64, w], opts)?, Tensor::f_zeros([1, h as i64, 1], opts)?);
+    let total = Tensor::f_zeros([1, h as i64, 1], opts)?;
+    let mut sums: Vec<Tensor> = Vec::new();
     let all = starts(h, rows);
     for (k, &y0) in all.iter().enumerate() {
         let n = rows.min(h - y0) as i64;
         let (l, r) = (left.f_narrow(2, y0 as i64, n)?, right.f_narrow(2, y0 as i64, n)?);
         let strip = hints.map(|h| h.map(|t| Ok(t.f_narrow(2, y0 as i64, n)?))).transpose()?;
-        let (d, u) = infer_guided(model, &l, &r, strip.as_ref())?;
+        let maps = pass(&l, &r, strip.as_ref())?;
+        if k == 0 {
+            sums = maps.iter().map(|_| Tensor::f_zeros([b, h as i64, w], opts)).collect::<std::result::Result<_, _>>()?;
+        } else if maps.len() != sums.len() {
+            return Err(Error::invalid("strips", format!("strip {k} gave {} maps, the first {}", maps.len(), sums.len())));
+        }
         let wt = Tensor::f_from_slice(&weights(y0, rows, h, k == 0, k + 1 == all.len()))?.f_to(left.device())?.f_view([1, n, 1])?;
-        let _ = disp.f_narrow(1, y0 as i64, n)?.f_add_(&(d * &wt))?;
-        let _ = sigma.f_narrow(1, y0 as i64, n)?.f_add_(&(u * &wt))?;
+        for (sum, m) in sums.iter().zip(maps) {
+            let _ = sum.f_narrow(1, y0 as i64, n)?.f_add_(&m.f_mul(&wt)?)?;
+        }
         let _ = total.f_narrow(1, y0 as i64, n)?.f_add_(&wt)?;
     }
-    Ok((disp.f_div(&total)?, sigma.f_div(&total)?))
+    Ok(sums.iter().map(|m| m.f_div(&total)).collect::<std::result::Result<_, _>>()?)
 }
 
 #[cfg(test)]

@@ -3,13 +3,26 @@
 
 use smf_core::Backbone;
 use smf_stereo::{BackboneConfig, SmFormer, StereoConfig};
-use tch::nn::{self, Module, VarStore};
+use tch::nn::{self, VarStore};
 use tch::{Device, Kind, Tensor};
 
-/// Two taps from one strided conv: `[B, 3, H, W]` → `[B, 16, H/8, W/8]` twice (the second squared).
+/// Two taps from one 8 × 8 conv of stride 8 (its weight and bias): `[B, 3, H, W]` →
+/// `[B, 16, H/8, W/8]` twice (the second squared).
 #[derive(Debug)]
 struct PatchConv {
-    conv: nn::Conv2D,
+    ws: Tensor,
+    bs: Tensor,
+}
+
+impl PatchConv {
+    fn of(conv: &nn::Conv2D) -> Self {
+        Self { ws: conv.ws.shallow_clone(), bs: conv.bs.as_ref().unwrap().shallow_clone() }
+    }
+
+    fn maps(&self, images: &Tensor) -> [Tensor; 2] {
+        let f = images.conv2d(&self.ws, Some(&self.bs), [8, 8], [0, 0], [1, 1], 1);
+        [f.shallow_clone(), f.square()]
+    }
 }
 
 impl Backbone for PatchConv {
@@ -20,8 +33,7 @@ impl Backbone for PatchConv {
         vec![16, 16]
     }
     fn forward_features(&self, images: &Tensor, _train: bool) -> Vec<Tensor> {
-        let f = self.conv.forward(images);
-        vec![f.shallow_clone(), f.square()]
+        self.maps(images).into()
     }
     fn var_prefix(&self) -> &str {
         "custom"
@@ -34,7 +46,7 @@ fn a_user_backbone_plugs_in_and_its_grid_is_resized_to_one_sixteenth() {
     let cfg = StereoConfig::preset("tiny").unwrap();
     let vs = VarStore::new(Device::Cpu);
     let conv = nn::conv2d(vs.root() / "custom", 3, 16, 8, nn::ConvConfig { stride: 8, ..Default::default() });
-    let model = SmFormer::new(&vs.root(), &cfg, Some(Box::new(PatchConv { conv }))).unwrap();
+    let model = SmFormer::new(&vs.root(), &cfg, Some(Box::new(PatchConv::of(&conv)))).unwrap();
     let x = Tensor::randn([1, 3, 64, 128], (Kind::Float, Device::Cpu));
     let maps = model.backbone_features(&x).unwrap().unwrap();
     assert_eq!(maps.iter().map(|m| m.size()).collect::<Vec<_>>(), [vec![1, 16, 4, 8], vec![1, 16, 4, 8]]);
@@ -45,6 +57,14 @@ fn a_user_backbone_plugs_in_and_its_grid_is_resized_to_one_sixteenth() {
     let e = model.forward_t(&x.narrow(3, 0, 100), &x.narrow(3, 0, 100), false).unwrap_err().to_string();
     assert!(e.contains("left image") && e.contains("multiples of 32"), "{e}");
     assert_eq!(model.apply_trainability(&vs), 2, "the custom backbone's weight and bias are frozen");
+    // `grid_stride = 32`: the backbone is fed the image resized to 2x4 patches of 8 (16x32 px),
+    // its maps upsampled to the 1/16 grid
+    let mut coarse_cfg = cfg.clone();
+    coarse_cfg.backbone.as_mut().unwrap().grid_stride = 32;
+    let coarse = SmFormer::new(&VarStore::new(Device::Cpu).root(), &coarse_cfg, Some(Box::new(PatchConv::of(&conv)))).unwrap();
+    let got = coarse.backbone_features(&x).unwrap().unwrap();
+    let want = tch::no_grad(|| PatchConv::of(&conv).maps(&x.upsample_bilinear2d([16, 32], false, None, None))).map(|m| m.upsample_bilinear2d([4, 8], false, None, None));
+    assert!(got.iter().zip(&want).all(|(g, w)| g.size() == [1, 16, 4, 8] && g.allclose(w, 1e-5, 1e-6, false)), "the coarse grid's input");
 }
 
 #[test]

@@ -92,15 +92,34 @@ fn the_shared_right_view_of_a_shifted_texture_is_the_shift() {
     assert!((exact - 8.0).abs() < 0.5 && (shared - 8.0).abs() < 0.5, "{exact} {shared}");
 }
 
+/// At a scale below 1 the shared right view is the network-size one brought back like the left
+/// view (upsampled, times the width ratio); in strips its rows are the strips' (the top rows,
+/// which only the first strip covers, are that strip's own).
 #[test]
-fn the_shared_check_refuses_a_scaled_or_striped_predictor_naming_why() {
+fn the_shared_check_follows_the_predictors_scale_and_strips() {
     tch::manual_seed(0);
     let tiny = || Predictor::new(&StereoConfig::preset("tiny").unwrap(), Device::Cpu).unwrap();
     let (l, r) = (common::crop(&common::motorcycle("im0.png"), 256, 256), common::crop(&common::motorcycle("im1.png"), 256, 256));
     let want = MapRequest { fill_occlusions: true, ..MapRequest::default() };
     let aids = Aids { check: FailCheck::LeftRightShared, ..Aids::default() };
-    for (p, how) in [(tiny().with_strip_rows(Some(128)).unwrap(), "in strips of 128 rows"), (tiny().with_scale(0.5).unwrap(), "at inference scale 0.5")] {
-        let err = p.predict_maps_with(&l, &r, want, &aids).unwrap_err().to_string();
-        assert!(err.contains("scale 1 only") && err.contains(how) && err.contains("left-right check"), "{err}");
-    }
+    let fill_of = |p: &Predictor, dr: &Tensor| {
+        let dl = p.predict(&l, &r).unwrap();
+        let keep = smf_core::geometry::left_right_pass(&dl, dr, OCCLUSION_TOLERANCE_PX).unwrap();
+        fill_failed_arbitrated(&dl, keep, None, None, Some(&l)).unwrap().0
+    };
+    let half = tiny().with_scale(0.5).unwrap();
+    let down = |x: &Tensor| x.adaptive_avg_pool2d([128, 128]);
+    let (_, _, dr) = smf_stereo::forward::infer_both_views(half.model(), &down(&l), &down(&r), None).unwrap();
+    let dr = dr.unsqueeze(1).upsample_bilinear2d([256, 256], false, None, None).squeeze_dim(1) * 2.0;
+    assert!(same(&half.predict_maps_with(&l, &r, want, &aids).unwrap().left, &fill_of(&half, &dr)), "scale 0.5");
+    let strips = tiny().with_strip_rows(Some(128)).unwrap();
+    let shared = |l: &Tensor, r: &Tensor| {
+        let (d, u, dr) = smf_stereo::forward::infer_both_views(strips.model(), l, r, None).unwrap();
+        vec![d, u, dr]
+    };
+    let maps = smf_stereo::strips::in_strips(&l, &r, 128, None, |l, r, _| Ok(shared(l, r))).unwrap();
+    let top = shared(&l.narrow(2, 0, 128), &r.narrow(2, 0, 128));
+    assert!(same(&maps[2].narrow(1, 0, 64), &top[2].narrow(1, 0, 64)), "the first strip's own rows");
+    assert!(same(&maps[0], &strips.predict(&l, &r).unwrap()), "the left view is the plain strips' pass");
+    assert!(same(&strips.predict_maps_with(&l, &r, want, &aids).unwrap().left, &fill_of(&strips, &maps[2])), "in strips");
 }
