@@ -467,7 +467,9 @@ mod tests {
         let args: Vec<String> = ["--stage", "2", "--resume"].iter().map(|s| s.to_string()).collect();
         assert_eq!(pretrain_stages(&args).unwrap(), (vec![2], vec!["--resume".to_string()]));
         assert!(pretrain_stages(&args[..1]).is_err());
-        assert!(pretrain_stages(&["--stage".into(), "5".into()]).is_err());
-        assert_eq!(pretrain_stages(&["--stage".into(), "4".into()]).unwrap().0, [4]);
+        let (last, beyond) = (STAGES.len(), STAGES.len() + 1);
+        assert!(pretrain_stages(&["--stage".into(), beyond.to_string()]).is_err());
+        assert_eq!(pretrain_stages(&["--stage".into(), last.to_string()]).unwrap().0, [last]);
+        assert_eq!(STAGES[last - 1].2, SHIPPED, "the last stage exports the shipped weights");
     }
 }
