@@ -471,5 +471,11 @@ mod tests {
         assert!(pretrain_stages(&["--stage".into(), beyond.to_string()]).is_err());
         assert_eq!(pretrain_stages(&["--stage".into(), last.to_string()]).unwrap().0, [last]);
         assert_eq!(STAGES[last - 1].2, SHIPPED, "the last stage exports the shipped weights");
+        // each earlier stage exports where the next stage's config starts (smf-train's config test
+        // checks that `_stageN.toml` has `init = runs/pretrain/stage{N-1}.safetensors`)
+        for (i, (config, _, out)) in STAGES[..last - 1].iter().enumerate() {
+            assert_eq!(*out, format!("runs/pretrain/stage{}.safetensors", i + 1));
+            assert!(STAGES[i + 1].0.ends_with(&format!("_stage{}.toml", i + 2)) && root().join(config).is_file(), "{config}");
+        }
     }
 }

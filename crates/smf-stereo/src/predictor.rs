@@ -320,8 +320,8 @@ impl Predictor {
     /// overlapping horizontal strips of that many rows ([`crate::strips`]), so that memory grows
     /// with the strip instead of the image; `None` (the default) runs every pair in one pass.
     pub fn with_strip_rows(mut self, rows: Option<usize>) -> Result<Self> {
-        if let Some(r) = rows.filter(|&r| r < crate::strips::MIN_ROWS || r % 32 != 0) {
-            return Err(Error::invalid("strip rows", format!("{r}: must be a multiple of 32 and at least {}", crate::strips::MIN_ROWS)));
+        if let Some(r) = rows {
+            crate::strips::check_rows(r)?;
         }
         self.strip_rows = rows;
         Ok(self)
@@ -364,7 +364,7 @@ impl Predictor {
             Some(rows) => crate::strips::in_strips(left, right, rows, hints, views)?,
             None => views(left, right, hints)?,
         };
-        Views::of(maps)
+        Views::of(maps, both)
     }
 
     /// The autocast dtype, if any ([`Predictor::with_autocast`]).
@@ -569,7 +569,7 @@ impl Predictor {
     }
 
     /// Disparity and final-stage uncertainty (px) at the input size, through the predictor's
-    /// autocast and scale.
+    /// autocast, scale, strips and clamp.
     fn run_full(&self, left: &Tensor, right: &Tensor) -> Result<(Tensor, Tensor)> {
         self.run_guided(left, right, None)
     }
@@ -626,12 +626,13 @@ struct Views {
 }
 
 impl Views {
-    /// `[disparity, sigma]` or `[disparity, sigma, right]`.
-    fn of(maps: Vec<Tensor>) -> Result<Self> {
+    /// `[disparity, sigma]`, or `[disparity, sigma, right]` with `both`.
+    fn of(maps: Vec<Tensor>, both: bool) -> Result<Self> {
+        let n = maps.len();
         let mut m = maps.into_iter();
         match (m.next(), m.next(), m.next(), m.next()) {
-            (Some(disparity), Some(sigma), right, None) => Ok(Self { disparity, sigma, right }),
-            _ => Err(Error::invalid("network pass", "not two or three maps")),
+            (Some(disparity), Some(sigma), right, None) if right.is_some() == both => Ok(Self { disparity, sigma, right }),
+            _ => Err(Error::invalid("network pass", format!("gave {n} maps, expected {}", if both { 3 } else { 2 }))),
         }
     }
 

@@ -3,10 +3,9 @@
 //! disparity range stay inside a strip), each strip runs through the network on its own, and the
 //! overlaps are blended with linear ramps. Memory grows with the strip, not the image; the result
 //! differs from one pass only where the network's context (the ViT's global attention, the 3-D
-//! aggregation's receptive field) would have reached across a cut.
+//! aggregation's receptive field) would have reached across a cut. [`crate::Predictor::with_strip_rows`]
+//! runs every pass of a predictor this way.
 
-use crate::model::SmFormer;
-use crate::forward::infer_guided;
 use crate::guidance::Hints;
 use smf_core::{Error, Result};
 use tch::{Kind, Tensor};
@@ -43,18 +42,12 @@ fn weights(y0: usize, rows: usize, height: usize, first: bool, last: bool) -> Ve
         .collect()
 }
 
-/// [`infer_guided`] of `[B, 3, H, W]` pairs in strips of `rows` rows (see the module
-/// documentation); one pass when the pair is no taller than a strip.
-pub fn infer_in_strips(model: &SmFormer, left: &Tensor, right: &Tensor, rows: usize, hints: Option<&Hints>) -> Result<(Tensor, Tensor)> {
-    let mut maps = in_strips(left, right, rows, hints, |l, r, h| {
-        let (d, u) = infer_guided(model, l, r, h)?;
-        Ok(vec![d, u])
-    })?;
-    let sigma = maps.pop();
-    match (maps.pop(), sigma) {
-        (Some(d), Some(u)) => Ok((d, u)),
-        _ => Err(Error::invalid("strips", "the pass gave fewer than two maps")),
+/// Refuse a strip height that is not a multiple of 32 or below [`MIN_ROWS`].
+pub fn check_rows(rows: usize) -> Result<()> {
+    if rows < MIN_ROWS || rows % 32 != 0 {
+        return Err(Error::invalid("strip rows", format!("{rows}: must be a multiple of 32 and at least {MIN_ROWS}")));
     }
+    Ok(())
 }
 
 /// The `[B, H, W]` maps `pass` makes of each strip of `rows` rows of a `[B, 3, H, W]` pair (and of
@@ -64,10 +57,11 @@ pub fn in_strips<F>(left: &Tensor, right: &Tensor, rows: usize, hints: Option<&H
 where
     F: FnMut(&Tensor, &Tensor, Option<&Hints>) -> Result<Vec<Tensor>>,
 {
-    if rows < MIN_ROWS || rows % 32 != 0 {
-        return Err(Error::invalid("strip rows", format!("{rows}: must be a multiple of 32 and at least {MIN_ROWS}")));
-    }
+    check_rows(rows)?;
     let s = left.size();
+    if s.len() != 4 || right.size() != s {
+        return Err(Error::shape("strips of a pair", "[B, 3, H, W] twice", s));
+    }
     let (b, h, w) = (s[0], s[2] as usize, s[3]);
     if h <= rows {
         return pass(left, right, hints);

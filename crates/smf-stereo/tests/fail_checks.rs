@@ -93,8 +93,8 @@ fn the_shared_right_view_of_a_shifted_texture_is_the_shift() {
 }
 
 /// At a scale below 1 the shared right view is the network-size one brought back like the left
-/// view (upsampled, times the width ratio); in strips its rows are the strips' (the top rows,
-/// which only the first strip covers, are that strip's own).
+/// view (upsampled, times the width ratio) and clamped like it; in strips its rows are the
+/// strips' (the top and bottom rows, which one strip each covers, are that strip's own).
 #[test]
 fn the_shared_check_follows_the_predictors_scale_and_strips() {
     tch::manual_seed(0);
@@ -107,19 +107,26 @@ fn the_shared_check_follows_the_predictors_scale_and_strips() {
         let keep = smf_core::geometry::left_right_pass(&dl, dr, OCCLUSION_TOLERANCE_PX).unwrap();
         fill_failed_arbitrated(&dl, keep, None, None, Some(&l)).unwrap().0
     };
-    let half = tiny().with_scale(0.5).unwrap();
     let down = |x: &Tensor| x.adaptive_avg_pool2d([128, 128]);
+    let half = tiny().with_scale(0.5).unwrap();
     let (_, _, dr) = smf_stereo::forward::infer_both_views(half.model(), &down(&l), &down(&r), None).unwrap();
     let dr = dr.unsqueeze(1).upsample_bilinear2d([256, 256], false, None, None).squeeze_dim(1) * 2.0;
-    assert!(same(&half.predict_maps_with(&l, &r, want, &aids).unwrap().left, &fill_of(&half, &dr)), "scale 0.5");
+    // the clamp binds on half the right view's pixels
+    let m = dr.median().double_value(&[]);
+    let half = half.with_max_disparity(Some(m)).unwrap();
+    assert!(same(&half.predict_maps_with(&l, &r, want, &aids).unwrap().left, &fill_of(&half, &dr.clamp_max(m))), "scale 0.5, clamped");
     let strips = tiny().with_strip_rows(Some(128)).unwrap();
     let shared = |l: &Tensor, r: &Tensor| {
         let (d, u, dr) = smf_stereo::forward::infer_both_views(strips.model(), l, r, None).unwrap();
         vec![d, u, dr]
     };
     let maps = smf_stereo::strips::in_strips(&l, &r, 128, None, |l, r, _| Ok(shared(l, r))).unwrap();
-    let top = shared(&l.narrow(2, 0, 128), &r.narrow(2, 0, 128));
+    // rows 0-63 only the first strip covers, rows 192-255 only the last (strips at 0, 64, 128)
+    let (top, bottom) = (shared(&l.narrow(2, 0, 128), &r.narrow(2, 0, 128)), shared(&l.narrow(2, 128, 128), &r.narrow(2, 128, 128)));
     assert!(same(&maps[2].narrow(1, 0, 64), &top[2].narrow(1, 0, 64)), "the first strip's own rows");
+    assert!(same(&maps[2].narrow(1, 192, 64), &bottom[2].narrow(1, 64, 64)), "the last strip's own rows");
+    let whole = shared(&l, &r);
+    assert!(!same(&maps[2], &whole[2]) && !same(&fill_of(&strips, &maps[2]), &fill_of(&strips, &whole[2])), "strips change the check");
     assert!(same(&maps[0], &strips.predict(&l, &r).unwrap()), "the left view is the plain strips' pass");
     assert!(same(&strips.predict_maps_with(&l, &r, want, &aids).unwrap().left, &fill_of(&strips, &maps[2])), "in strips");
 }
