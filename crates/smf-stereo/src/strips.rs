@@ -59,8 +59,11 @@ where
 {
     check_rows(rows)?;
     let s = left.size();
-    if s.len() != 4 || right.size() != s {
-        return Err(Error::shape("strips of a pair", "[B, 3, H, W] twice", s));
+    if s.len() != 4 {
+        return Err(Error::shape("left image of a strip pair", "[B, 3, H, W]", s));
+    }
+    if right.size() != s {
+        return Err(Error::shape("right image of a strip pair", format!("{s:?} like the left"), right.size()));
     }
     let (b, h, w) = (s[0], s[2] as usize, s[3]);
     if h <= rows {
@@ -108,5 +111,16 @@ mod tests {
             assert!(sum.iter().all(|&v| v > 0.0), "{h}/{rows}: a row no strip weighs");
             assert_eq!(*s.last().unwrap() + rows, h, "{h}/{rows}: the last strip ends at the bottom");
         }
+    }
+
+    #[test]
+    fn a_right_image_of_another_size_is_named() {
+        let left = Tensor::zeros([1, 3, 256, 64], (Kind::Float, tch::Device::Cpu));
+        let right = Tensor::zeros([1, 3, 256, 96], (Kind::Float, tch::Device::Cpu));
+        let err = in_strips(&left, &right, 128, None, |l, _, _| Ok(vec![l.shallow_clone()])).unwrap_err().to_string();
+        assert!(err.contains("right image") && err.contains("96"), "{err}");
+        let flat = Tensor::zeros([3, 256, 64], (Kind::Float, tch::Device::Cpu));
+        let err = in_strips(&flat, &flat, 128, None, |l, _, _| Ok(vec![l.shallow_clone()])).unwrap_err().to_string();
+        assert!(err.contains("left image"), "{err}");
     }
 }
