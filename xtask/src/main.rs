@@ -30,9 +30,9 @@ tasks:
   train    the main job: start from the shipped pre-trained `dinov2_vit_s` weights, adapt them
            self-supervised to Motorcycle, evaluate before and after beside OpenCV SGBM
            (args go to `smf train`, e.g. --config F --resume)
-  pretrain the long pre-training behind the shipped weights, seven stages (configs/train/pretrain_dinov2_vit_s*.toml,
-           ~2 h, ~1.5 h, ~1.5 h, ~1.6 h, ~1.3 h, ~1.4 h and ~1.3 h on 2 CPU cores), each exported to runs/pretrain/stageN.safetensors and the next
-           stage's start; stage 7's export is weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2|3|4|5|6|7 runs one;
+  pretrain the long pre-training behind the shipped weights, eight stages (configs/train/pretrain_dinov2_vit_s*.toml,
+           ~2 h, ~1.5 h, ~1.5 h, ~1.6 h, ~1.3 h, ~1.4 h, ~1.2 h and ~1.3 h on 2 CPU cores), each exported to runs/pretrain/stageN.safetensors and the next
+           stage's start; stage 8's export is weights/dinov2_vit_s_synthetic.safetensors (--stage 1|2|3|4|5|6|7|8 runs one;
            other args go to `smf train`, e.g. --resume, --device cuda)
   heldout  score a network on the held-out synthetic scenes the pre-training was chosen on (seed 777,
            8 scenes of 448x224, disparities 0.5-128 px; the [eval] of the stage-3 config): how much of
@@ -234,22 +234,23 @@ fn train(extra: &[String]) -> Result<()> {
 /// The shipped pre-trained weights: `weights/` (see weights/README.md).
 const SHIPPED: &str = "weights/dinov2_vit_s_synthetic.safetensors";
 
-/// The seven pre-training stages behind the shipped weights: config, run folder, exported weights.
+/// The eight pre-training stages behind the shipped weights: config, run folder, exported weights.
 /// Each stage after the first starts from the previous one's export (its config's `init`).
-const STAGES: [(&str, &str, &str); 7] = [
+const STAGES: [(&str, &str, &str); 8] = [
     ("configs/train/pretrain_dinov2_vit_s.toml", "runs/pretrain", "runs/pretrain/stage1.safetensors"),
     ("configs/train/pretrain_dinov2_vit_s_stage2.toml", "runs/pretrain_stage2", "runs/pretrain/stage2.safetensors"),
     ("configs/train/pretrain_dinov2_vit_s_stage3.toml", "runs/pretrain_stage3", "runs/pretrain/stage3.safetensors"),
     ("configs/train/pretrain_dinov2_vit_s_stage4.toml", "runs/pretrain_stage4", "runs/pretrain/stage4.safetensors"),
     ("configs/train/pretrain_dinov2_vit_s_stage5.toml", "runs/pretrain_stage5", "runs/pretrain/stage5.safetensors"),
     ("configs/train/pretrain_dinov2_vit_s_stage6.toml", "runs/pretrain_stage6", "runs/pretrain/stage6.safetensors"),
-    ("configs/train/pretrain_dinov2_vit_s_stage7.toml", "runs/pretrain_stage7", SHIPPED),
+    ("configs/train/pretrain_dinov2_vit_s_stage7.toml", "runs/pretrain_stage7", "runs/pretrain/stage7.safetensors"),
+    ("configs/train/pretrain_dinov2_vit_s_stage8.toml", "runs/pretrain_stage8", SHIPPED),
 ];
 
-/// `cargo xtask pretrain [--stage 1|2|3|4|5|6|7] [smf train args]`: run the shipped weights' pre-training
-/// (stage 1 from scratch, then stages 2 to 7, each from the previous stage's weights) and
+/// `cargo xtask pretrain [--stage 1|2|3|4|5|6|7|8] [smf train args]`: run the shipped weights' pre-training
+/// (stage 1 from scratch, then stages 2 to 8, each from the previous stage's weights) and
 /// export each stage's final checkpoint without the frozen backbone (which comes from the cached
-/// DINOv2-S), with a SHA-256 beside it; stage 7's export is the shipped file.
+/// DINOv2-S), with a SHA-256 beside it; stage 8's export is the shipped file.
 fn pretrain(extra: &[String]) -> Result<()> {
     setup::ensure()?;
     data()?;
