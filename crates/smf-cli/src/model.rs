@@ -381,7 +381,8 @@ pub fn guard<T>(what: &str, width: usize, height: usize, f: impl FnOnce() -> smf
                 .or_else(|| payload.downcast_ref::<&str>().copied())
                 .unwrap_or("unknown failure");
             let first = torch_message(msg);
-            if msg.contains("alloc") || msg.contains("out of memory") || msg.contains("OutOfMemory") {
+            // libtorch's own line only: its C++ stack trace names allocators in any failure
+            if first.contains("alloc") || first.contains("out of memory") || first.contains("OutOfMemory") {
                 bail!("predicting {what} ({width}x{height}): out of memory ({first}); downscale or crop the images, or use a smaller --max-disp or network")
             }
             bail!("predicting {what} ({width}x{height}): libtorch failed: {first}")
@@ -415,4 +416,21 @@ pub fn predict_maps(p: &Predictor, left: &Image, right: &Image, want: MapRequest
     let maps = p.predict_maps_with(&l, &r, want, aids)?;
     let map = |t: &Tensor| to_map(t, left.width, left.height);
     Ok((map(&maps.left)?, maps.right.as_ref().map(map).transpose()?, maps.confidence.as_ref().map(map).transpose()?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn failure(payload: &'static str) -> String {
+        guard("p", 4, 3, || -> smf_core::Result<()> { std::panic::panic_any(payload.to_string()) }).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn only_an_allocation_failure_is_called_out_of_memory() {
+        let shape = failure("called `Result::unwrap()` on an `Err` value: Torch(\"The size of tensor a (4) must match the size of tensor b (3) at non-singleton dimension 2\\nException raised from infer_size_impl at c10/core/CPUAllocator.cpp\")");
+        assert!(shape.contains("p (4x3): libtorch failed: The size of tensor a (4)") && !shape.contains("out of memory"), "{shape}");
+        let oom = failure("called `Result::unwrap()` on an `Err` value: Torch(\"DefaultCPUAllocator: can't allocate memory: you tried to allocate 1000 bytes.\\nException raised from alloc_cpu\")");
+        assert!(oom.contains("p (4x3): out of memory (DefaultCPUAllocator: can't allocate memory"), "{oom}");
+    }
 }

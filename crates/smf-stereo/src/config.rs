@@ -255,8 +255,10 @@ impl StereoConfig {
         if c.channels < 2 || c.channels % 2 != 0 {
             return bad("cost.channels", format!("{} must be even and >= 2", c.channels));
         }
-        if c.samples_s3 < 1 || c.samples_s2 < 1 {
-            return bad("cost.samples_s3/samples_s2", "at least one uniform sample per stage".into());
+        for (key, samples) in [("cost.samples_s3", c.samples_s3), ("cost.samples_s2", c.samples_s2)] {
+            if samples < 2 || (samples + 2) % 4 != 0 {
+                return bad(key, format!("{samples}: a stage has floor, the uniform samples and ceil as its hypotheses, and the hourglass's two stride-2 levels need a multiple of 4 of them: 2, 6, 10, 14, ... samples"));
+            }
         }
         let f = &self.features;
         for (i, &g) in f.gwc_channels.iter().enumerate() {
@@ -322,6 +324,12 @@ mod tests {
         let mut cfg = StereoConfig::preset("tiny").unwrap();
         cfg.cost.maxdisp = 100;
         assert!(cfg.validate().unwrap_err().to_string().contains("cost.maxdisp"));
+        for samples in [1, 4, 8] {
+            let mut cfg = StereoConfig::preset("tiny").unwrap();
+            cfg.cost.samples_s2 = samples;
+            let err = cfg.validate().unwrap_err().to_string();
+            assert!(err.contains("cost.samples_s2") && err.contains("multiple of 4"), "{err}");
+        }
         let mut cfg = StereoConfig::preset("cfnet").unwrap();
         cfg.features.gwc_channels[1] = 150;
         assert!(cfg.validate().unwrap_err().to_string().contains("gw3"));
